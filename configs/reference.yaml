@@ -1,0 +1,65 @@
+# dbw-bridge configuration for the reference vehicle
+# (../shared/spec/reference-vehicle-can.md, dbc/dbw_reference.dbc).
+# Paths are relative to this file. Every key is checked: a typo is an error.
+
+dbc: ../dbc/dbw_reference.dbc
+calibration: calibration_reference.csv   # speed_mps,accel_mps2,command_pct
+cycle_time: 0.01                          # [s] control period (THROTTLE_CMD/BRAKE_CMD rate)
+
+bus:                      # flags of `dbw-bridge run` override these
+  interface: socketcan    # any python-can interface: socketcan, virtual, pcan, kvaser, slcan, ...
+  channel: vcan0
+  bitrate: 500000         # [bit/s]
+
+# End-to-end protection per message: crc8_j1850, toyota or none.
+messages:
+  VEHICLE_SPEED_RPT: {e2e: crc8_j1850, max_counter_delta: 1}
+  GEAR_RPT:          {e2e: crc8_j1850, max_counter_delta: 1}
+  IMU_RPT:           {e2e: crc8_j1850, max_counter_delta: 1}
+  DRIVER_RPT:        {e2e: crc8_j1850, max_counter_delta: 1}
+  LON_TARGET:        {e2e: crc8_j1850, max_counter_delta: 1}
+  THROTTLE_CMD:      {e2e: crc8_j1850}
+  BRAKE_CMD:         {e2e: crc8_j1850}
+  DBW_STATUS:        {e2e: crc8_j1850}
+
+# Roles -> DBC signals. Units convert to SI (km/h -> m/s, deg -> rad).
+# Timeouts default to safety.input_timeout_periods (target: target_timeout_periods)
+# times the message's GenMsgCycleTime.
+inputs:
+  # chassis
+  speed:        {message: VEHICLE_SPEED_RPT, signal: VEH_SPEED, required: true}
+  speed_valid:  {message: VEHICLE_SPEED_RPT, signal: SPEED_VALID, required: true}
+  direction:
+    message: VEHICLE_SPEED_RPT
+    signal: DIRECTION
+    values: {STANDSTILL: standstill, FORWARD: forward, REVERSE: reverse, INVALID: invalid}
+  gear:
+    message: GEAR_RPT
+    signal: GEAR_STATE
+    required: true
+    values: {PARK: park, REVERSE: reverse, NEUTRAL: neutral, DRIVE: drive, INVALID: invalid}
+  pitch:        {message: IMU_RPT, signal: PITCH_ANGLE, required: true}
+  long_accel:   {message: IMU_RPT, signal: LONG_ACCEL}
+  imu_valid:    {message: IMU_RPT, signal: IMU_VALID, required: true}
+  # driver
+  driver_brake_pedal:    {message: DRIVER_RPT, signal: BRAKE_PEDAL_DRIVER, required: true}
+  driver_throttle_pedal: {message: DRIVER_RPT, signal: THROTTLE_PEDAL_DRIVER, required: true}
+  brake_pressed:         {message: DRIVER_RPT, signal: BRAKE_PRESSED, required: true}
+  disengage_button:      {message: DRIVER_RPT, signal: DISENGAGE_BUTTON, required: true}
+  # planner
+  target_speed:     {message: LON_TARGET, signal: TARGET_SPEED}
+  target_accel:     {message: LON_TARGET, signal: TARGET_ACCEL}
+  stop_distance:    {message: LON_TARGET, signal: STOP_DISTANCE}
+  engage_request:   {message: LON_TARGET, signal: ENGAGE_REQUEST}
+  target_direction:
+    message: LON_TARGET
+    signal: TARGET_DIRECTION
+    values: {FORWARD: forward, REVERSE: reverse}
+
+outputs:
+  throttle: {message: THROTTLE_CMD, command: THROTTLE_PEDAL_CMD, enable: THROTTLE_ENABLE}
+  brake:    {message: BRAKE_CMD, command: BRAKE_PEDAL_CMD, enable: BRAKE_ENABLE}
+  status:   {message: DBW_STATUS, state: DBW_STATE, fault_flags: FAULT_FLAGS, accel_cmd: ACCEL_CMD}
+
+safety: {}    # defaults: see docs/safety.md (`dbw-bridge check-config` prints them)
+control: {}   # Apollo lon_based_pid_controller defaults: see docs/control.md

@@ -1,0 +1,504 @@
+"""The bridge core: received frames in, one control cycle, command frames out.
+
+:class:`Bridge` is pure: no I/O, no clock of its own, no global state. The
+daemon, the replay tool and the simulator all drive the same object:
+
+- :meth:`Bridge.on_frame` (or the allocation-free :meth:`Bridge.on_raw`) for
+  every received frame, with the time it was received;
+- :meth:`Bridge.step` once per control period, returning the frames to send;
+- :meth:`Bridge.on_bus_error` when the shell's bus fails (send raised,
+  bus-off, interface down), :meth:`Bridge.on_bus_ok` when it works again.
+
+A frame is E2E-checked and decoded whole or rejected whole (counted by
+reason). Freshness is judged in :meth:`step` against each input's timeout, so
+a fault is detected no later than timeout + one cycle, and the frames of the
+cycle that detects it already carry throttle 0.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from dbw_bridge.config import BridgeConfig, OutputConfig
+from dbw_bridge.control.longitudinal import LonController
+from dbw_bridge.control.types import Direction, Gear, LonCommand, LonState, LonTarget
+from dbw_bridge.e2e import E2ESender, E2EStatus, make_scheme
+from dbw_bridge.inputs import build_rx_messages
+from dbw_bridge.safety import ROLE_TIMEOUT_FLAG, Conditions, DbwState, Envelope, Fault, PedalCommand, next_state
+
+_GEARS = {g.name.lower(): g for g in Gear}
+_NEVER = -math.inf
+
+#: How long one error frame keeps the CAN-bus fault flag raised [s].
+BUS_ERROR_HOLD = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """Something the shells should log: a state transition or a fault edge."""
+
+    time: float
+    kind: str  # "transition", "fault", "internal_error"
+    detail: str
+
+
+@dataclass(slots=True)
+class BridgeStats:
+    """Counters since start: what the bridge received and rejected."""
+
+    frames: int = 0
+    unknown_id: int = 0
+    remote_frames: int = 0
+    error_frames: int = 0
+    bus_errors: int = 0
+    cycles: int = 0
+    rejected: Counter = field(default_factory=Counter)  # (message, reason) -> count
+    accepted: Counter = field(default_factory=Counter)  # message -> count
+    timeouts: Counter = field(default_factory=Counter)  # role -> count of timeout onsets
+    internal_errors: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        """A JSON-friendly copy."""
+        return {
+            "frames": self.frames,
+            "unknown_id": self.unknown_id,
+            "remote_frames": self.remote_frames,
+            "error_frames": self.error_frames,
+            "bus_errors": self.bus_errors,
+            "cycles": self.cycles,
+            "accepted": dict(self.accepted),
+            "rejected": {f"{m}:{r}": n for (m, r), n in sorted(self.rejected.items())},
+            "timeouts": dict(self.timeouts),
+            "internal_errors": self.internal_errors,
+        }
+
+
+@dataclass(slots=True)
+class CycleRecord:
+    """What one :meth:`Bridge.step` saw and decided (for status lines, logs and replay)."""
+
+    time: float
+    state: DbwState
+    faults: Fault
+    speed: float
+    gear: str
+    pitch: float
+    target_speed: float
+    target_accel: float
+    command: PedalCommand
+    debug: Any  # the controller's LonDebug, or None when it did not run
+
+
+class _Tx:
+    """One output message: its template values, E2E sender and schedule."""
+
+    __slots__ = ("cfg", "encode", "every", "extended", "fields", "limits", "sender", "template")
+
+    def __init__(self, config: BridgeConfig, cfg: OutputConfig) -> None:
+        layout = config.codec.message(cfg.message)
+        message_cfg = config.messages[cfg.message]
+        self.cfg = cfg
+        self.encode = config.codec.encoder(cfg.message)
+        self.sender = E2ESender(make_scheme(message_cfg.e2e, layout.length, **message_cfg.e2e_options), layout.frame_id)
+        self.every = max(1, round(cfg.period / config.cycle_time))
+        self.extended = layout.is_extended_frame
+        self.template: dict[str, float] = {}
+        self.limits: dict[str, tuple[float, float]] = {}
+        for s in layout.signals:
+            lo = s.minimum if s.minimum is not None else -math.inf
+            hi = s.maximum if s.maximum is not None else math.inf
+            if hi <= lo:
+                lo, hi = -math.inf, math.inf
+            self.template[s.name] = min(max(0.0, lo), hi) if s.choices is None else (0 if lo <= 0 <= hi else lo)
+            self.limits[s.name] = (lo, hi)
+        self.fields = dict(cfg.signals)
+
+    def frame(self, values: dict[str, float], now: float) -> can.Message:
+        payload = dict(self.template)
+        for name, value in values.items():
+            signal = self.fields[name]
+            lo, hi = self.limits[signal]
+            payload[signal] = min(max(value, lo), hi)
+        data = self.sender.protect(self.encode(payload))
+        return can.Message(
+            timestamp=now,
+            arbitration_id=self.cfg.frame_id,
+            is_extended_id=self.extended,
+            data=data,
+            dlc=len(data),
+            is_rx=False,
+        )
+
+
+class Bridge:
+    """The drive-by-wire core. See the module docstring for how shells drive it."""
+
+    def __init__(self, config: BridgeConfig, controller: LonController | None = None) -> None:
+        if config.calibration is None and ("throttle" in config.outputs or "brake" in config.outputs):
+            raise ValueError(f"{config.source}: pedal outputs need a calibration table")
+        self.config = config
+        self.stats = BridgeStats()
+        self.state = DbwState.OFF
+        self._safety = config.safety
+        self._cycle = config.cycle_time
+        self._rx = build_rx_messages(config)
+        self._decoders = {fid: config.codec.decoder(fid) for fid in self._rx}
+        self._lengths = {fid: config.codec.message(fid).length for fid in self._rx}
+        self._extended = {fid: config.codec.message(fid).is_extended_frame for fid in self._rx}
+        self._role_fns = {fid: tuple((r.role, r.convert) for r in rx.readings) for fid, rx in self._rx.items()}
+        self._rx_consecutive_rejects = {fid: 0 for fid in self._rx}
+        self._guarded = {fid for fid, rx in self._rx.items() if any(self._is_required(r.role) for r in rx.readings)}
+        # role state
+        self._value: dict[str, Any] = {}
+        self._stamp: dict[str, float] = {role: _NEVER for role in config.inputs}
+        self._plausible: dict[str, bool] = {role: True for role in config.inputs}
+        self._timeouts = {role: cfg.timeout for role, cfg in config.inputs.items()}
+        self._ranges = {
+            role: (cfg.minimum, cfg.maximum) for role, cfg in config.inputs.items() if cfg.minimum is not None
+        }
+        self._required = tuple(role for role, cfg in config.inputs.items() if cfg.required)
+        self._timed_out: set[str] = set()
+        stop_max = config.inputs.get("stop_distance")
+        self._no_stop_at = stop_max.maximum if stop_max is not None and stop_max.maximum is not None else math.inf
+        # supervisor state
+        self._engage_prev: bool | None = None
+        self._bus_error_at = _NEVER
+        self._bus_failed = False
+        self._latched = Fault(0)
+        self._faults_prev = Fault(0)
+        self._safe_brake = 0.0
+        self._last_step: float | None = None
+        self._events: deque[Event] = deque(maxlen=1000)
+        # control and outputs
+        self.controller = controller
+        if controller is None and config.calibration is not None:
+            self.controller = LonController(config.control, config.calibration)
+        self._envelope = Envelope(config.safety, config.cycle_time)
+        self._tx = {role: _Tx(config, cfg) for role, cfg in config.outputs.items()}
+        self._tx_ids = {cfg.frame_id for cfg in config.outputs.values()}
+        self._states = config.outputs["status"].state_values if "status" in config.outputs else None
+        self.last_cycle: CycleRecord | None = None
+
+    # ------------------------------------------------------------------ inputs
+
+    def _is_required(self, role: str) -> bool:
+        cfg = self.config.inputs.get(role)
+        return cfg is not None and cfg.required
+
+    def on_frame(self, msg: can.Message, now: float) -> None:
+        """Take one received frame (any id, error and remote frames included)."""
+        if msg.is_error_frame:
+            self.stats.frames += 1
+            self.stats.error_frames += 1
+            self._bus_error_at = now
+            return
+        if msg.is_remote_frame:
+            self.stats.frames += 1
+            self.stats.remote_frames += 1
+            return
+        self.on_raw(msg.arbitration_id, msg.data, now, msg.is_extended_id)
+
+    def on_raw(self, frame_id: int, data: bytes | bytearray, now: float, is_extended_id: bool = False) -> None:
+        """Take one received data frame without a ``can.Message`` (the replay fast path)."""
+        stats = self.stats
+        stats.frames += 1
+        decode = self._decoders.get(frame_id)
+        if decode is None or self._extended[frame_id] != is_extended_id:
+            stats.unknown_id += 1
+            return
+        rx = self._rx[frame_id]
+        if len(data) != self._lengths[frame_id]:
+            status = E2EStatus.BAD_DLC
+        else:
+            status = rx.receiver.check(data)
+        if status > E2EStatus.NOT_PROTECTED:
+            stats.rejected[(rx.name, status.name)] += 1
+            self._rx_consecutive_rejects[frame_id] += 1
+            return
+        self._rx_consecutive_rejects[frame_id] = 0
+        stats.accepted[rx.name] += 1
+        decoded = decode(data)
+        stamp = self._stamp
+        value = self._value
+        for role, convert in self._role_fns[frame_id]:
+            v = convert(decoded)
+            plausible = True
+            if role in self._ranges:
+                lo, hi = self._ranges[role]
+                plausible = v == v and lo - 1e-9 <= v <= hi + 1e-9
+            if role == "speed" and plausible and self._plausible["speed"]:
+                # a jump is judged against the last plausible sample; after an
+                # implausible one the check restarts from the next in-range sample
+                last_t = stamp["speed"]
+                if last_t != _NEVER and now > last_t:
+                    plausible = abs(v - value["speed"]) <= self._safety.max_speed_jump_accel * (now - last_t)
+            self._plausible[role] = plausible
+            value[role] = v
+            stamp[role] = now
+
+    def on_bus_error(self, now: float) -> None:
+        """The shell's bus failed (send raised, bus-off, interface down): CAN-bus fault, SAFE_STOP if engaged."""
+        self.stats.bus_errors += 1
+        self._bus_error_at = now
+        self._bus_failed = True
+
+    def on_bus_ok(self, now: float) -> None:
+        """The shell's bus works again (reopened, a send succeeded)."""
+        self._bus_failed = False
+
+    # ------------------------------------------------------------------ step
+
+    def _fresh(self, role: str, now: float) -> bool:
+        return now - self._stamp.get(role, _NEVER) <= self._timeouts.get(role, -1.0)
+
+    def _get(self, role: str, now: float, default: Any) -> Any:
+        """The role's value if fresh and plausible, else ``default``."""
+        if role in self._stamp and self._fresh(role, now) and self._plausible[role]:
+            return self._value[role]
+        return default
+
+    def _assess(self, now: float) -> tuple[Fault, dict[str, Any]]:
+        """Every fault flag of this cycle, and the named conditions behind them."""
+        faults = Fault(0)
+        inputs = self.config.inputs
+        safety = self._safety
+        for role in self._required:
+            if not self._fresh(role, now):
+                faults |= ROLE_TIMEOUT_FLAG.get(role, Fault.IMPLAUSIBLE)
+                if role not in self._timed_out:
+                    self._timed_out.add(role)
+                    self.stats.timeouts[role] += 1
+                    self._event(now, "fault", f"{role} timed out")
+            else:
+                self._timed_out.discard(role)
+                if not self._plausible[role]:
+                    faults |= Fault.IMPLAUSIBLE
+        gear_name = self._get("gear", now, "invalid")
+        if "gear" in inputs and self._fresh("gear", now) and gear_name == "invalid":
+            faults |= Fault.IMPLAUSIBLE
+        if "speed_valid" in inputs and self._fresh("speed_valid", now) and not self._value["speed_valid"]:
+            faults |= Fault.IMPLAUSIBLE
+        if "imu_valid" in inputs and self._fresh("imu_valid", now) and not self._value["imu_valid"]:
+            faults |= Fault.IMPLAUSIBLE
+        if "direction" in inputs and self._fresh("direction", now):
+            direction = self._value["direction"]
+            if direction == "invalid":
+                faults |= Fault.IMPLAUSIBLE
+            elif safety.direction_check and (
+                (direction == "forward" and gear_name == "reverse")
+                or (direction == "reverse" and gear_name == "drive")
+            ):
+                faults |= Fault.IMPLAUSIBLE
+        for fid in self._guarded:
+            if self._rx_consecutive_rejects[fid] >= safety.e2e_error_limit:
+                faults |= Fault.E2E
+        brake_pressed = bool(self._get("brake_pressed", now, False))
+        brake_pedal = self._get("driver_brake_pedal", now, 0.0)
+        throttle_pedal = self._get("driver_throttle_pedal", now, 0.0)
+        disengage = bool(self._get("disengage_button", now, False))
+        driver_braking = brake_pressed or brake_pedal > safety.driver_brake_override_pct
+        override = driver_braking or throttle_pedal > safety.driver_throttle_override_pct or disengage
+        if override:
+            faults |= Fault.DRIVER_OVERRIDE
+        target_fresh = "target_speed" in inputs and self._fresh("target_speed", now)
+        direction_name = self._get("target_direction", now, "forward")
+        if target_fresh and self._fresh("gear", now):
+            wanted = "reverse" if direction_name == "reverse" else "drive"
+            if gear_name != wanted:
+                faults |= Fault.GEAR_MISMATCH
+        if now - self._bus_error_at < BUS_ERROR_HOLD or self._bus_failed:
+            faults |= Fault.CAN_BUS
+        engage = bool(self._get("engage_request", now, False)) if target_fresh else False
+        return faults, {
+            "driver_braking": driver_braking,
+            "override": override,
+            "engage": engage,
+            "gear": gear_name,
+            "direction": direction_name,
+        }
+
+    def step(self, now: float) -> list[can.Message]:
+        """Run one control cycle at time ``now``; return the frames to send now."""
+        try:
+            return self._step(now)
+        except Exception as error:  # never die: the safe reaction, and a report
+            self.stats.internal_errors += 1
+            self._event(now, "internal_error", f"bridge step raised {type(error).__name__}: {error}")
+            return self._emergency(now)
+
+    def _step(self, now: float) -> list[can.Message]:
+        dt = self._cycle if self._last_step is None else now - self._last_step
+        self._last_step = now
+        cycle = self.stats.cycles
+        self.stats.cycles += 1
+        faults, named = self._assess(now)
+        engage = named["engage"]
+        edge = engage and self._engage_prev is False
+        if "engage_request" in self.config.inputs and self._fresh("engage_request", now):
+            self._engage_prev = engage
+        previous = self.state
+        conditions = Conditions(
+            faults=faults,
+            bus_failed=self._bus_failed,
+            driver_braking=named["driver_braking"],
+            driver_override=named["override"],
+            engage_request=engage,
+            engage_edge=edge,
+            internal_error=False,
+        )
+        state = next_state(previous, conditions)
+        if state == DbwState.ENGAGED and previous != DbwState.ENGAGED:
+            self._on_engage(now)
+        speed = self._get("speed", now, math.nan)
+        pitch = self._get("pitch", now, 0.0)
+        target_speed = self._get("target_speed", now, 0.0)
+        target_accel = self._get("target_accel", now, 0.0)
+        command: LonCommand | None = None
+        if state == DbwState.ENGAGED:
+            try:
+                command = self._control(now, dt, named, speed, pitch, target_speed, target_accel)
+            except Exception as error:
+                self.stats.internal_errors += 1
+                faults |= Fault.INTERNAL
+                self._event(now, "internal_error", f"controller raised {type(error).__name__}: {error}")
+                state = DbwState.FAULT
+        if state in (DbwState.SAFE_STOP, DbwState.FAULT):
+            if previous not in (DbwState.SAFE_STOP, DbwState.FAULT):
+                self._latched = faults & ~Fault.DRIVER_OVERRIDE
+                self._safe_brake = self._last_brake()
+            level = self._safety.safe_stop_brake_pct
+            step = self._safety.safe_stop_brake_rate * self._cycle
+            self._safe_brake = min(self._safe_brake + step, level) if self._safe_brake < level else max(
+                self._safe_brake - step, level
+            )
+            pedals = self._envelope.apply(state, 0.0, self._safe_brake, -1.0)
+            faults |= self._latched
+        elif command is not None:
+            pedals = self._envelope.apply(state, command.throttle_pct, command.brake_pct, command.acceleration_cmd)
+        else:
+            pedals = self._envelope.apply(state, 0.0, 0.0, 0.0)
+            if state == DbwState.OFF:
+                self._latched = Fault(0)
+        if state != previous:
+            self._event(now, "transition", f"{previous.name} -> {state.name} (faults: {_flag_names(faults)})")
+        self.state = state
+        new_faults = faults & ~self._faults_prev
+        if new_faults:
+            self._event(now, "fault", f"raised {_flag_names(new_faults)}")
+        self._faults_prev = faults
+        self.last_cycle = CycleRecord(
+            time=now,
+            state=state,
+            faults=faults,
+            speed=speed,
+            gear=named["gear"],
+            pitch=pitch,
+            target_speed=target_speed,
+            target_accel=target_accel,
+            command=pedals,
+            debug=command.debug if command is not None else None,
+        )
+        return self._frames(cycle, now, state, faults, pedals)
+
+    def _last_brake(self) -> float:
+        last = self.last_cycle
+        return last.command.brake_pct if last is not None else 0.0
+
+    def _on_engage(self, now: float) -> None:
+        self._envelope.reset()
+        if self.controller is not None:
+            self.controller.reset()
+            accel = self._get("long_accel", now, None)
+            self.controller.engage(accel)
+
+    def _control(
+        self,
+        now: float,
+        dt: float,
+        named: dict[str, Any],
+        speed: float,
+        pitch: float,
+        target_speed: float,
+        target_accel: float,
+    ) -> LonCommand:
+        if self.controller is None:
+            raise RuntimeError("no controller configured")
+        gear = _GEARS.get(named["gear"], Gear.INVALID)
+        stop = self._get("stop_distance", now, math.inf)
+        if stop >= self._no_stop_at - 1e-9:
+            stop = math.inf
+        direction = Direction.REVERSE if named["direction"] == "reverse" else Direction.FORWARD
+        state = LonState(speed_mps=speed, gear=gear, pitch_rad=pitch, accel_mps2=self._get("long_accel", now, None))
+        target = LonTarget(
+            speed_mps=target_speed, accel_mps2=target_accel, stop_distance_m=stop, direction=direction
+        )
+        command = self.controller.compute(state, target, dt)
+        if not (math.isfinite(command.throttle_pct) and math.isfinite(command.brake_pct)):
+            raise ArithmeticError(f"controller returned a non-finite command {command!r}")
+        return command
+
+    def _emergency(self, now: float) -> list[can.Message]:
+        """Frames for a cycle whose own processing raised: throttle 0, brake held or ramping."""
+        engaged = self.state in (DbwState.ENGAGED, DbwState.SAFE_STOP, DbwState.FAULT)
+        self.state = DbwState.FAULT if engaged else DbwState.OFF
+        brake = min(self._safety.safe_stop_brake_pct, self._last_brake() + self._safety.safe_stop_brake_rate * self._cycle)
+        pedals = PedalCommand(0.0, brake if engaged else 0.0, engaged, 0.0)
+        frames: list[can.Message] = []
+        for role, tx in self._tx.items():
+            try:
+                if role == "throttle":
+                    frames.append(tx.frame({"command": 0.0, "enable": float(engaged)}, now))
+                elif role == "brake":
+                    frames.append(tx.frame({"command": pedals.brake_pct, "enable": float(engaged)}, now))
+                elif role == "status" and self._states is not None:
+                    frames.append(tx.frame({"state": self._states[self.state.name], "fault_flags": int(Fault.INTERNAL)}, now))
+            except Exception:  # an output we cannot even encode: send what we can
+                continue
+        return frames
+
+    def _frames(self, cycle: int, now: float, state: DbwState, faults: Fault, pedals: PedalCommand) -> list[can.Message]:
+        frames = []
+        enable = 1.0 if pedals.enable else 0.0
+        for role, tx in self._tx.items():
+            if cycle % tx.every:
+                continue
+            if role == "throttle":
+                values = {"command": pedals.throttle_pct, "enable": enable}
+            elif role == "brake":
+                values = {"command": pedals.brake_pct, "enable": enable}
+            elif role == "status":
+                values = {"state": self._states[state.name]}  # type: ignore[index]
+                if "fault_flags" in tx.fields:
+                    values["fault_flags"] = int(faults)
+                if "accel_cmd" in tx.fields:
+                    values["accel_cmd"] = pedals.accel_cmd
+            else:  # accel
+                values = {"command": pedals.accel_cmd}
+            frames.append(tx.frame(values, now))
+        return frames
+
+    # ------------------------------------------------------------------ reports
+
+    def _event(self, now: float, kind: str, detail: str) -> None:
+        self._events.append(Event(now, kind, detail))
+
+    def drain_events(self) -> list[Event]:
+        """Events since the last call, oldest first (the shells log them)."""
+        events = list(self._events)
+        self._events.clear()
+        return events
+
+    def role_value(self, role: str, now: float) -> Any:
+        """The role's last value if it is fresh and plausible, else None (for status and logs)."""
+        return self._get(role, now, None)
+
+
+def _flag_names(faults: Fault) -> str:
+    names = [f.name for f in Fault if f & faults and f.name]
+    return ",".join(names) if names else "none"
+

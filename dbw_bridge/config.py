@@ -1,0 +1,532 @@
+"""Typed, immutable bridge configuration loaded from YAML.
+
+A config maps the bridge's *roles* (speed, gear, pitch, driver inputs, the
+planner's target, the command outputs) onto messages and signals of one DBC,
+names each message's end-to-end scheme, and carries the supervisor's and the
+controller's tunables. Paths inside a config are relative to the config file.
+
+Every problem is one :class:`~dbw_bridge.errors.ConfigError` naming the file,
+the key path and what is wrong, e.g.::
+
+    configs/x.yaml: inputs.speed.signal: 'VEH_SPD' is not a signal of VEHICLE_SPEED_RPT (did you mean 'VEH_SPEED'?)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dbw_bridge.codec import DbcCodec, MessageLayout
+from dbw_bridge.control.calibration import CalibrationTable
+from dbw_bridge.control.longitudinal import LonControllerConf
+from dbw_bridge.e2e import SCHEMES, make_scheme
+from dbw_bridge.errors import ConfigError, DbcError
+from dbw_bridge.params import did_you_mean, from_mapping
+from dbw_bridge.safety_conf import SafetyConf
+
+# --- the bridge's vocabulary -------------------------------------------------
+
+#: SI unit of each physical quantity, and the DBC units that convert to it (factor).
+QUANTITIES: dict[str, tuple[str, dict[str, float]]] = {
+    "speed": ("m/s", {"m/s": 1.0, "km/h": 1 / 3.6, "kph": 1 / 3.6, "kmh": 1 / 3.6, "mph": 0.44704}),
+    "accel": ("m/s^2", {"m/s^2": 1.0, "m/s2": 1.0, "m/s²": 1.0, "m/s/s": 1.0, "g": 9.80665}),
+    "angle": ("rad", {"rad": 1.0, "deg": math.pi / 180, "°": math.pi / 180}),
+    "distance": ("m", {"m": 1.0, "cm": 0.01, "km": 1000.0}),
+    "percent": ("%", {"%": 1.0, "pct": 1.0}),
+    "flag": ("", {"": 1.0}),
+    "enum": ("", {"": 1.0}),
+}
+
+#: The bridge's own names for enum inputs; a config maps DBC values onto these.
+ENUMS: dict[str, tuple[str, ...]] = {
+    "gear": ("park", "reverse", "neutral", "drive", "invalid"),
+    "direction": ("standstill", "forward", "reverse", "invalid"),
+    "target_direction": ("forward", "reverse"),
+}
+
+#: Input roles: quantity, and the group that shares freshness and requiredness semantics.
+INPUT_ROLES: dict[str, str] = {
+    "speed": "speed",
+    "speed_valid": "flag",
+    "direction": "enum",
+    "gear": "enum",
+    "pitch": "angle",
+    "long_accel": "accel",
+    "imu_valid": "flag",
+    "driver_brake_pedal": "percent",
+    "driver_throttle_pedal": "percent",
+    "brake_pressed": "flag",
+    "disengage_button": "flag",
+    "target_speed": "speed",
+    "target_accel": "accel",
+    "stop_distance": "distance",
+    "engage_request": "flag",
+    "target_direction": "enum",
+}
+
+#: Roles required by default (a config may override with ``required:``).
+REQUIRED_BY_DEFAULT = frozenset({"speed", "gear", "target_speed", "engage_request"})
+
+#: Roles that come from the planner (their timeout is the target timeout).
+TARGET_ROLES = frozenset({"target_speed", "target_accel", "stop_distance", "engage_request", "target_direction"})
+
+#: Output roles and the fields each maps to a DBC signal (required fields first).
+OUTPUT_ROLES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "throttle": (("command", "enable"), ()),
+    "brake": (("command", "enable"), ()),
+    "status": (("state",), ("fault_flags", "accel_cmd")),
+    "accel": (("command",), ()),
+}
+
+#: The DBW_STATE names that a status output's state signal must be able to carry.
+STATE_NAMES = ("OFF", "READY", "ENGAGED", "SAFE_STOP", "FAULT")
+
+COMBINE = ("mean", "min", "max")
+
+
+# --- the typed result --------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class BusConfig:
+    """How the daemon opens the CAN bus through python-can (flags override these)."""
+
+    interface: str = "socketcan"
+    channel: str = "vcan0"
+    bitrate: int | None = 500000
+    fd: bool = False
+    receive_own_messages: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class MessageConfig:
+    """One message the bridge receives or sends, with its E2E protection."""
+
+    name: str
+    frame_id: int
+    is_extended_id: bool
+    length: int
+    period: float | None  # [s] from the DBC's GenMsgCycleTime, or the config's ``period``
+    e2e: str  # scheme name
+    e2e_options: Mapping[str, Any]
+    max_counter_delta: int
+
+
+@dataclass(frozen=True, slots=True)
+class InputConfig:
+    """One input role resolved against the DBC: where it is, how to convert it, when it is stale."""
+
+    role: str
+    message: str
+    frame_id: int
+    signals: tuple[str, ...]
+    combine: str | None  # None for a single signal
+    dbc_unit: str
+    si_unit: str
+    factor: float  # SI value = DBC value * factor
+    values: Mapping[int, str] | None  # enum: raw DBC value -> bridge name
+    timeout: float  # [s]
+    required: bool
+    minimum: float | None  # [SI], from the DBC
+    maximum: float | None  # [SI], from the DBC
+
+
+@dataclass(frozen=True, slots=True)
+class OutputConfig:
+    """One output role: a message the bridge sends and which signal carries each field."""
+
+    role: str
+    message: str
+    frame_id: int
+    period: float  # [s]
+    signals: Mapping[str, str]  # field -> DBC signal
+    state_values: Mapping[str, int] | None = None  # status only: state name -> raw
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """The whole resolved configuration. ``codec`` is the compiled DBC (restricted to used messages)."""
+
+    source: str
+    dbc_path: Path
+    codec: DbcCodec = field(repr=False, compare=False)
+    bus: BusConfig
+    cycle_time: float
+    messages: Mapping[str, MessageConfig]
+    inputs: Mapping[str, InputConfig]
+    outputs: Mapping[str, OutputConfig]
+    safety: SafetyConf
+    control: LonControllerConf
+    calibration_path: Path | None
+    calibration: CalibrationTable | None = field(repr=False, compare=False)
+
+    def message_by_id(self, frame_id: int) -> MessageConfig:
+        """The message config of ``frame_id`` (KeyError when the bridge does not use it)."""
+        for message in self.messages.values():
+            if message.frame_id == frame_id:
+                return message
+        raise KeyError(frame_id)
+
+    @property
+    def rx_frame_ids(self) -> frozenset[int]:
+        """Frame ids the bridge reads (for kernel receive filters): inputs and monitored messages."""
+        tx = {o.frame_id for o in self.outputs.values()}
+        return frozenset(m.frame_id for m in self.messages.values() if m.frame_id not in tx) | frozenset(
+            i.frame_id for i in self.inputs.values()
+        )
+
+
+# --- loading ------------------------------------------------------------------
+
+TOP_LEVEL_KEYS = ("dbc", "bus", "cycle_time", "messages", "inputs", "outputs", "safety", "control", "calibration")
+
+
+class _Loader:
+    """Resolves one YAML document; ``fail`` raises with the file name prefixed."""
+
+    def __init__(self, source: str, base: Path) -> None:
+        self.source = source
+        self.base = base
+
+    def fail(self, where: str, problem: str) -> ConfigError:
+        return ConfigError(f"{self.source}: {where}: {problem}")
+
+    def mapping(self, value: Any, where: str, allowed: tuple[str, ...] | None = None) -> Mapping[str, Any]:
+        if value is None:
+            return {}
+        if not isinstance(value, Mapping):
+            raise self.fail(where, f"expected a mapping, got {value!r}")
+        if allowed is not None:
+            for key in value:
+                if key not in allowed:
+                    raise self.fail(f"{where}.{key}", f"unknown key{did_you_mean(str(key), allowed)}")
+        return value
+
+    def path(self, value: Any, where: str) -> Path:
+        if not isinstance(value, str) or not value:
+            raise self.fail(where, f"expected a file path, got {value!r}")
+        path = Path(value)
+        if not path.is_absolute():
+            path = self.base / path
+        if not path.is_file():
+            raise self.fail(where, f"{value!r} not found (looked at {path})")
+        return path
+
+    def message(self, codec: DbcCodec, name: Any, where: str) -> MessageLayout:
+        names = [m.name for m in codec.messages]
+        if isinstance(name, int):
+            for m in codec.messages:
+                if m.frame_id == name:
+                    return m
+            raise self.fail(where, f"no message with frame id {name:#x} in the DBC")
+        if not isinstance(name, str) or name not in names:
+            raise self.fail(where, f"{name!r} is not a message of the DBC{did_you_mean(str(name), names)}")
+        return codec.message(name)
+
+    def signal(self, message: MessageLayout, name: Any, where: str) -> str:
+        names = [s.name for s in message.signals]
+        if not isinstance(name, str) or name not in names:
+            raise self.fail(where, f"{name!r} is not a signal of {message.name}{did_you_mean(str(name), names)}")
+        return name
+
+
+def load_config(path: str | Path, dbc: str | Path | None = None) -> BridgeConfig:
+    """Load and validate the config at ``path``; ``dbc`` overrides its ``dbc:`` key.
+
+    :raises ConfigError: for any problem, naming the file, the key path and the problem.
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ConfigError(f"{source}: cannot read: {error.strerror or error}") from error
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        at = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        problem = getattr(error, "problem", None) or str(error)
+        raise ConfigError(f"{source}: {at}invalid YAML: {problem}") from error
+    return config_from_mapping(document, source=source, base=path.parent, dbc=dbc)
+
+
+def config_from_mapping(
+    document: Any, source: str = "<config>", base: Path | None = None, dbc: str | Path | None = None
+) -> BridgeConfig:
+    """Resolve an already parsed YAML document (see :func:`load_config`)."""
+    loader = _Loader(source, base if base is not None else Path.cwd())
+    if not isinstance(document, Mapping):
+        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(document).__name__}")
+    top = loader.mapping(document, "<top>", TOP_LEVEL_KEYS)
+
+    # DBC
+    if dbc is not None:
+        dbc_path = Path(dbc)
+        if not dbc_path.is_file():
+            raise ConfigError(f"--dbc: {str(dbc)!r} not found")
+    elif top.get("dbc") is None:
+        raise loader.fail("dbc", "not set: give the DBC file here or with --dbc PATH")
+    else:
+        dbc_path = loader.path(top["dbc"], "dbc")
+    try:
+        full_codec = DbcCodec.from_file(dbc_path)
+    except DbcError as error:
+        raise loader.fail("dbc", str(error)) from error
+
+    cycle_time = top.get("cycle_time", 0.01)
+    if isinstance(cycle_time, bool) or not isinstance(cycle_time, (int, float)) or not 0.001 <= cycle_time <= 1.0:
+        raise loader.fail("cycle_time", f"expected a control period in seconds within 0.001..1, got {cycle_time!r}")
+    cycle_time = float(cycle_time)
+
+    bus = from_mapping(BusConfig, _prefixed(loader, top.get("bus"), "bus"), f"{source}: bus")
+    safety = from_mapping(SafetyConf, _prefixed(loader, top.get("safety"), "safety"), f"{source}: safety")
+    try:
+        control = LonControllerConf.from_mapping(loader.mapping(top.get("control"), "control"), where="control")
+    except ConfigError as error:
+        raise ConfigError(f"{source}: {error}") from error
+
+    inputs = _load_inputs(loader, full_codec, top.get("inputs"), safety)
+    outputs = _load_outputs(loader, full_codec, top.get("outputs"), cycle_time)
+    used = {i.message for i in inputs.values()} | {o.message for o in outputs.values()}
+    messages = _load_messages(loader, full_codec, top.get("messages"), used)
+    used |= set(messages)
+
+    calibration_path = None
+    calibration = None
+    if top.get("calibration") is not None:
+        calibration_path = loader.path(top["calibration"], "calibration")
+        try:
+            calibration = CalibrationTable.from_csv(calibration_path)
+        except (ValueError, ConfigError) as error:
+            raise loader.fail("calibration", str(error)) from error
+    elif "throttle" in outputs or "brake" in outputs:
+        raise loader.fail("calibration", "not set: pedal outputs need a calibration table (CSV)")
+
+    codec = DbcCodec.from_file(dbc_path, messages=sorted(used)) if used else full_codec
+    return BridgeConfig(
+        source=source,
+        dbc_path=dbc_path,
+        codec=codec,
+        bus=bus,
+        cycle_time=cycle_time,
+        messages=messages,
+        inputs=inputs,
+        outputs=outputs,
+        safety=safety,
+        control=control,
+        calibration_path=calibration_path,
+        calibration=calibration,
+    )
+
+
+def _prefixed(loader: _Loader, value: Any, where: str) -> Mapping[str, Any]:
+    return loader.mapping(value, where)
+
+
+INPUT_KEYS = ("message", "signal", "signals", "combine", "unit", "values", "timeout", "required")
+
+
+def _load_inputs(
+    loader: _Loader, codec: DbcCodec, section: Any, safety: SafetyConf
+) -> dict[str, InputConfig]:
+    section = loader.mapping(section, "inputs", tuple(INPUT_ROLES))
+    result: dict[str, InputConfig] = {}
+    for role, spec in section.items():
+        where = f"inputs.{role}"
+        spec = loader.mapping(spec, where, INPUT_KEYS)
+        if "message" not in spec:
+            raise loader.fail(f"{where}.message", "missing")
+        message = loader.message(codec, spec["message"], f"{where}.message")
+        if ("signal" in spec) == ("signals" in spec):
+            raise loader.fail(where, "give exactly one of 'signal' or 'signals'")
+        if "signal" in spec:
+            signals = (loader.signal(message, spec["signal"], f"{where}.signal"),)
+            combine = None
+            if "combine" in spec:
+                raise loader.fail(f"{where}.combine", "only with 'signals' (several signals)")
+        else:
+            raw = spec["signals"]
+            if not isinstance(raw, list) or len(raw) < 2:
+                raise loader.fail(f"{where}.signals", f"expected a list of two or more signals, got {raw!r}")
+            signals = tuple(loader.signal(message, s, f"{where}.signals[{i}]") for i, s in enumerate(raw))
+            combine = spec.get("combine", "mean")
+            if combine not in COMBINE:
+                raise loader.fail(f"{where}.combine", f"{combine!r} is not one of {', '.join(COMBINE)}")
+        layouts = [message.signal(s) for s in signals]
+        units = {s.unit or "" for s in layouts}
+        quantity = INPUT_ROLES[role]
+        si_unit, known = QUANTITIES[quantity]
+        dbc_unit = spec.get("unit", None)
+        if dbc_unit is None:
+            if len(units) > 1:
+                raise loader.fail(f"{where}.signals", f"the signals have different units {sorted(units)}")
+            dbc_unit = units.pop()
+        if not isinstance(dbc_unit, str):
+            raise loader.fail(f"{where}.unit", f"expected a unit string, got {dbc_unit!r}")
+        if quantity in ("flag", "enum"):
+            factor = 1.0
+        elif dbc_unit in known:
+            factor = known[dbc_unit]
+        else:
+            hint = "set 'unit:' to the signal's real unit" if dbc_unit == "" else "set 'unit:' to override"
+            raise loader.fail(
+                f"{where}.unit" if "unit" in spec else where,
+                f"unit {dbc_unit!r} of {message.name}.{signals[0]} is not a {quantity} unit "
+                f"({', '.join(repr(u) for u in known)}); {hint}",
+            )
+        values = None
+        if quantity == "enum":
+            values = _load_enum_values(loader, layouts[0], role, spec.get("values"), f"{where}.values")
+        elif "values" in spec:
+            raise loader.fail(f"{where}.values", f"only for enum roles ({', '.join(ENUMS)})")
+
+        period = message.cycle_time
+        timeout_periods = safety.target_timeout_periods if role in TARGET_ROLES else safety.input_timeout_periods
+        timeout = spec.get("timeout")
+        if timeout is None:
+            if period is None:
+                raise loader.fail(
+                    f"{where}.timeout", f"{message.name} has no cycle time in the DBC: give a timeout in seconds"
+                )
+            timeout = timeout_periods * period
+        elif isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not timeout > 0:
+            raise loader.fail(f"{where}.timeout", f"expected a timeout in seconds > 0, got {timeout!r}")
+        required = spec.get("required", role in REQUIRED_BY_DEFAULT)
+        if not isinstance(required, bool):
+            raise loader.fail(f"{where}.required", f"expected true or false, got {required!r}")
+
+        minimum = maximum = None
+        if quantity not in ("flag", "enum"):
+            mins = [s.minimum for s in layouts]
+            maxs = [s.maximum for s in layouts]
+            if all(m is not None for m in mins) and all(m is not None for m in maxs):
+                lo, hi = min(mins), max(maxs)  # type: ignore[type-var]
+                if hi > lo:  # a [0|0] range in a DBC means "not given"
+                    minimum, maximum = lo * factor, hi * factor
+        result[role] = InputConfig(
+            role=role,
+            message=message.name,
+            frame_id=message.frame_id,
+            signals=signals,
+            combine=combine,
+            dbc_unit=dbc_unit,
+            si_unit=si_unit,
+            factor=factor,
+            values=values,
+            timeout=float(timeout),
+            required=required,
+            minimum=minimum,
+            maximum=maximum,
+        )
+    return result
+
+
+def _load_enum_values(loader: _Loader, layout: Any, role: str, values: Any, where: str) -> dict[int, str]:
+    """Map raw DBC values (or their value-table names) onto the bridge's names for ``role``."""
+    allowed = ENUMS[role]
+    if values is None:
+        raise loader.fail(where, f"missing: map the DBC values to {', '.join(allowed)}")
+    values = loader.mapping(values, where)
+    choices = dict(layout.choices or {})
+    by_name = {str(name): raw for raw, name in choices.items()}
+    result: dict[int, str] = {}
+    for key, name in values.items():
+        if isinstance(key, bool):
+            raise loader.fail(f"{where}.{key}", "expected a raw value or a value-table name")
+        if isinstance(key, int):
+            raw = key
+        elif str(key) in by_name:
+            raw = by_name[str(key)]
+        else:
+            raise loader.fail(
+                f"{where}.{key}",
+                f"{key!r} is neither a number nor a value name of {layout.name}"
+                f"{did_you_mean(str(key), by_name) if by_name else ''}",
+            )
+        if name not in allowed:
+            raise loader.fail(f"{where}.{key}", f"{name!r} is not one of {', '.join(allowed)}{did_you_mean(str(name), allowed)}")
+        result[raw] = name
+    return result
+
+
+OUTPUT_KEYS_EXTRA = ("message", "period")
+
+
+def _load_outputs(loader: _Loader, codec: DbcCodec, section: Any, cycle_time: float) -> dict[str, OutputConfig]:
+    section = loader.mapping(section, "outputs", tuple(OUTPUT_ROLES))
+    result: dict[str, OutputConfig] = {}
+    for role, spec in section.items():
+        where = f"outputs.{role}"
+        required, optional = OUTPUT_ROLES[role]
+        spec = loader.mapping(spec, where, OUTPUT_KEYS_EXTRA + required + optional)
+        if "message" not in spec:
+            raise loader.fail(f"{where}.message", "missing")
+        message = loader.message(codec, spec["message"], f"{where}.message")
+        signals: dict[str, str] = {}
+        for key in required + optional:
+            if key in spec:
+                signals[key] = loader.signal(message, spec[key], f"{where}.{key}")
+            elif key in required:
+                raise loader.fail(f"{where}.{key}", f"missing: the signal of {message.name} that carries the {key}")
+        period = spec.get("period", message.cycle_time if message.cycle_time is not None else cycle_time)
+        if isinstance(period, bool) or not isinstance(period, (int, float)) or period <= 0:
+            raise loader.fail(f"{where}.period", f"expected a period in seconds > 0, got {period!r}")
+        period = float(period)
+        ratio = period / cycle_time
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise loader.fail(f"{where}.period", f"{period} s is not a whole number of control cycles ({cycle_time} s)")
+        state_values = None
+        if role == "status":
+            layout = message.signal(signals["state"])
+            by_name = {str(name).upper(): raw for raw, name in (layout.choices or {}).items()}
+            missing = [n for n in STATE_NAMES if n not in by_name]
+            if missing:
+                raise loader.fail(
+                    f"{where}.state", f"{message.name}.{layout.name} has no value-table entries for {', '.join(missing)}"
+                )
+            state_values = {n: by_name[n] for n in STATE_NAMES}
+        result[role] = OutputConfig(role, message.name, message.frame_id, period, signals, state_values)
+    return result
+
+
+MESSAGE_KEYS = ("e2e", "max_counter_delta", "options")
+
+
+def _load_messages(loader: _Loader, codec: DbcCodec, section: Any, used: set[str]) -> dict[str, MessageConfig]:
+    section = loader.mapping(section, "messages")
+    result: dict[str, MessageConfig] = {}
+    for name in section:
+        loader.message(codec, name, f"messages.{name}")
+    # A message listed here but used by no role is still received and E2E-checked (monitored).
+    for name in sorted(used | set(section)):
+        where = f"messages.{name}"
+        spec = loader.mapping(section.get(name), where, MESSAGE_KEYS)
+        layout = codec.message(name)
+        scheme = spec.get("e2e", "none")
+        if scheme not in SCHEMES:
+            raise loader.fail(f"{where}.e2e", f"{scheme!r} is not a scheme ({', '.join(sorted(SCHEMES))})")
+        options = loader.mapping(spec.get("options"), f"{where}.options")
+        try:
+            make_scheme(scheme, layout.length, **options)
+        except (TypeError, ValueError) as error:
+            raise loader.fail(f"{where}.options", str(error)) from error
+        delta = spec.get("max_counter_delta", 1)
+        if isinstance(delta, bool) or not isinstance(delta, int) or not 1 <= delta <= 14:
+            raise loader.fail(f"{where}.max_counter_delta", f"expected an integer within 1..14, got {delta!r}")
+        result[name] = MessageConfig(
+            name=name,
+            frame_id=layout.frame_id,
+            is_extended_id=layout.is_extended_frame,
+            length=layout.length,
+            period=layout.cycle_time,
+            e2e=scheme,
+            e2e_options=dict(options),
+            max_counter_delta=delta,
+        )
+    return result
