@@ -1,0 +1,486 @@
+"""The longitudinal controller: target and chassis state -> acceleration -> throttle and brake.
+
+The structure is Apollo's ``LonController``: a station PID feeding a speed
+PID, plus the target's (preview) acceleration as feed-forward, plus slope
+compensation, then a calibration-table lookup. On top of it, each switchable
+in :class:`~dbw_bridge.control.conf.LonControllerConf`:
+
+- a pedal switching band around the coasting acceleration, with hysteresis
+  and a minimum dwell time, so small corrections coast instead of chattering
+  between throttle and brake (Apollo issue 15247);
+- acceleration and jerk limits before the lookup, seeded at engagement from
+  the measured acceleration (bumpless start);
+- integrators held while the command is clipped (a limit or the table's
+  range), in the direction that would wind them up;
+- a standstill brake hold without creeping, a smooth brake release on launch,
+  and a hill start that begins from the hill-holding command (no rollback);
+- a station reference kept within ``station_error_limit`` of the car, as a
+  planner's replan would, so a lag is not paid back with an overshoot later.
+
+The core is pure: no clock, no I/O. Time advances only through ``dt``.
+Modes are decided by the pure functions :func:`lon_mode_transition`,
+:func:`full_stop_transition` and :func:`pedal_transition`.
+
+Non-finite inputs never raise: :meth:`LonController.compute` returns the safe
+command (throttle 0, brake ``safe_brake_pct``, acceleration
+``safe_acceleration``) with ``debug.input_fault`` naming the input, and
+resets so that the next good step starts bumpless.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from enum import IntEnum
+
+from dbw_bridge.control.calibration import CalibrationTable
+from dbw_bridge.control.conf import LonControllerConf
+from dbw_bridge.control.filters import DigitalFilter, lpf_coefficients
+from dbw_bridge.control.pid import PID
+from dbw_bridge.control.types import (Direction, Gear, LonCommand, LonDebug, LonState,
+                                      LonTarget, ProfileTarget)
+
+log = logging.getLogger(__name__)
+
+GRAVITY = 9.80665
+"""Standard gravity [m/s^2]."""
+
+_isfinite = math.isfinite
+_sin = math.sin
+
+
+class LonMode(IntEnum):
+    """What the controller is doing with the car."""
+
+    DRIVE = 0
+    """Closed-loop tracking (including a full stop approach)."""
+    STANDSTILL = 1
+    """Target stopped and car stopped: brake held at ``standstill_brake_pct``."""
+    LAUNCH = 2
+    """Leaving standstill: the hold brake is being released."""
+
+
+class PedalMode(IntEnum):
+    """Which pedal is in use."""
+
+    BRAKE = -1
+    COAST = 0
+    THROTTLE = 1
+
+
+def lon_mode_transition(mode: LonMode, *, target_stopped: bool, vehicle_stopped: bool,
+                        launch_done: bool) -> LonMode:
+    """The next controller mode.
+
+    - DRIVE -> STANDSTILL once the target is stopped and the car stands still.
+    - STANDSTILL stays while the target is stopped, else -> LAUNCH.
+    - LAUNCH -> DRIVE once the hold brake is released (``launch_done``);
+      back to STANDSTILL (or DRIVE if rolling) when the target stops again.
+    """
+    if mode == LonMode.DRIVE:
+        return LonMode.STANDSTILL if (target_stopped and vehicle_stopped) else LonMode.DRIVE
+    if mode == LonMode.STANDSTILL:
+        return LonMode.STANDSTILL if target_stopped else LonMode.LAUNCH
+    if target_stopped:
+        return LonMode.STANDSTILL if vehicle_stopped else LonMode.DRIVE
+    return LonMode.DRIVE if launch_done else LonMode.LAUNCH
+
+
+def full_stop_transition(previous_full_stop: bool, path_remain: float, target_speed: float,
+                         conf: LonControllerConf) -> bool:
+    """Apollo's full stop decision, with its hysteresis.
+
+    A full stop when the stop point is closer than ``max_path_remain_when_stopped``
+    (plus ``full_stop_path_remain_gain`` if already in a full stop) and the target
+    speed is at most ``max_abs_speed_when_stopped``.
+    """
+    threshold = conf.max_path_remain_when_stopped
+    if previous_full_stop:
+        threshold += conf.full_stop_path_remain_gain
+    return path_remain < threshold and target_speed <= conf.max_abs_speed_when_stopped
+
+
+def pedal_transition(mode: PedalMode, accel: float, coast: float, time_in_mode: float,
+                     conf: LonControllerConf) -> PedalMode:
+    """The pedal to use for acceleration command ``accel`` given the coasting acceleration.
+
+    With ``enable_pedal_switch_band``: throttle above ``coast + band``, brake
+    below ``coast - band``, coast in between; an engaged pedal stays until the
+    command is ``hysteresis`` back inside the band; a change waits until the
+    current mode has lasted ``pedal_min_dwell_time``, except a switch to brake
+    for a command more than ``pedal_dwell_bypass_margin`` below the band.
+    Without it, Apollo's rule: throttle for ``accel >= 0``, else brake.
+    """
+    if not conf.enable_pedal_switch_band:
+        return PedalMode.THROTTLE if accel >= 0.0 else PedalMode.BRAKE
+    band = conf.pedal_switch_band
+    upper = coast + band
+    lower = coast - band
+    if accel > upper:
+        want = PedalMode.THROTTLE
+        if mode == PedalMode.THROTTLE:
+            return mode
+    elif accel < lower:
+        want = PedalMode.BRAKE
+        if mode == PedalMode.BRAKE:
+            return mode
+    elif mode == PedalMode.THROTTLE and accel >= upper - conf.pedal_switch_hysteresis:
+        return mode
+    elif mode == PedalMode.BRAKE and accel <= lower + conf.pedal_switch_hysteresis:
+        return mode
+    else:
+        want = PedalMode.COAST
+    if want == mode or time_in_mode >= conf.pedal_min_dwell_time:
+        return want
+    if accel < lower - conf.pedal_dwell_bypass_margin:
+        return PedalMode.BRAKE
+    return mode
+
+
+class LonController:
+    """Longitudinal controller: ``compute(state, target, dt) -> LonCommand``.
+
+    Call :meth:`engage` (or :meth:`reset`) when control is handed to it; the
+    first step after that starts from the measured acceleration. ``dt`` is the
+    time since the previous call [s].
+    """
+
+    def __init__(self, conf: LonControllerConf, table: CalibrationTable) -> None:
+        self.conf = conf
+        self.table = table
+        table.check_coverage(conf.vehicle_max_speed)
+        num, den = lpf_coefficients(conf.ts, conf.pitch_filter_cutoff_hz)
+        self._pitch_filter = DigitalFilter(num, den)
+        self._station_pid = PID(conf.station_pid_conf)
+        self._speed_pid = PID(conf.low_speed_pid_conf)
+        self._preview_time = conf.preview_time
+        self._seed_accel: float | None = None
+        self._last_command: LonCommand | None = None
+        self.reset()
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Forget all state; the next :meth:`compute` starts afresh (bumpless)."""
+        self._station_pid.reset()
+        self._speed_pid.reset()
+        self._schedule = ""
+        self._engaged = False
+        self._station_reference = 0.0
+        self._station = 0.0
+        self._previous_speed = 0.0
+        self._previous_target_speed = 0.0
+        self._previous_target_accel = 0.0
+        self._previous_accel_cmd = 0.0
+        self._full_stop = False
+        self._mode = LonMode.DRIVE
+        self._pedal = PedalMode.COAST
+        self._pedal_time = math.inf
+        self._previous_brake = 0.0
+        self._saturation = 0
+        self._launch_done = False
+        self._time = 0.0
+        self._seed_accel = None
+
+    def engage(self, measured_accel_mps2: float | None = None) -> None:
+        """Reset, and start the next command from ``measured_accel_mps2`` (else from the
+        state's ``accel_mps2``, else from 0)."""
+        self.reset()
+        if measured_accel_mps2 is not None and _isfinite(measured_accel_mps2):
+            self._seed_accel = float(measured_accel_mps2)
+
+    @property
+    def mode(self) -> LonMode:
+        """The current :class:`LonMode`."""
+        return self._mode
+
+    @property
+    def time_since_engage(self) -> float:
+        """Sum of the ``dt`` of the steps since engagement [s]."""
+        return self._time
+
+    # -- the step ----------------------------------------------------------------------------
+
+    def compute(self, state: LonState, target: LonTarget | ProfileTarget, dt: float) -> LonCommand:
+        """One control step.
+
+        :param state: chassis state (see :mod:`dbw_bridge.control.types` for signs).
+        :param target: the target now, or a :class:`ProfileTarget` for a real preview.
+        :param dt: time since the previous call [s]. Not positive: the previous
+            command is repeated, nothing changes, ``debug.input_fault == "dt"``.
+        :returns: the command; never NaN, throttle and brake in 0..100, never both > 0.
+        """
+        conf = self.conf
+        preview_time = self._preview_time
+        profile_preview: LonTarget | None = None
+        if type(target) is ProfileTarget:
+            cur = target.profile.at(target.t)
+            profile_preview = target.profile.at(target.t + preview_time)
+        else:
+            cur = target  # type: ignore[assignment]
+
+        fault = _input_fault(state, cur, dt)
+        if not fault and profile_preview is not None:
+            fault = _target_fault(profile_preview, "preview")
+        if fault:
+            last = self._last_command
+            if fault == "dt" and last is not None and dt <= 0.0:  # False for NaN
+                return LonCommand(last.acceleration_cmd, last.throttle_pct, last.brake_pct,
+                                  dataclasses.replace(last.debug, input_fault="dt"))
+            return self._hold(fault, conf.safe_brake_pct, conf.safe_acceleration)
+        gear = state.gear
+        if gear == Gear.PARK:
+            return self._hold("gear_park", conf.standstill_brake_pct, conf.standstill_acceleration)
+        if gear == Gear.INVALID:
+            return self._hold("gear_invalid", conf.safe_brake_pct, conf.safe_acceleration)
+        reverse = cur.direction == Direction.REVERSE
+        if gear != Gear.NEUTRAL and reverse != (gear == Gear.REVERSE):
+            return self._hold("gear_mismatch", conf.standstill_brake_pct, conf.standstill_acceleration)
+
+        speed = state.speed_mps
+        pitch = state.pitch_rad
+        target_speed = cur.speed_mps if cur.speed_mps > 0.0 else 0.0
+        target_accel = cur.accel_mps2
+        direction_sign = -1.0 if reverse else 1.0
+
+        # 1. stations, errors and preview
+        if not self._engaged:
+            self._engaged = True
+            self._pitch_filter.reset(pitch)
+            measured = self._seed_accel
+            if measured is None and state.accel_mps2 is not None:
+                measured = state.accel_mps2
+            seed = measured if measured is not None else 0.0
+            if conf.enable_slope_offset:
+                seed += GRAVITY * _sin(pitch) * direction_sign
+            self._previous_accel_cmd = seed
+            station_reference = station = 0.0
+            if abs(speed) <= conf.standstill_speed:
+                # engaged with the car standing: hold it, or release the brake smoothly
+                if target_speed <= conf.max_abs_speed_when_stopped and target_accel <= 0.0:
+                    self._mode = LonMode.STANDSTILL
+                else:
+                    self._mode = LonMode.LAUNCH
+        else:
+            self._time += dt
+            station = self._station + 0.5 * (self._previous_speed + speed) * dt
+            v0 = self._previous_target_speed
+            advance = v0 * dt + 0.5 * self._previous_target_accel * dt * dt
+            station_reference = self._station_reference + (advance if advance > 0.0 else 0.0)
+        if conf.station_reference_leash:
+            leash = conf.station_error_limit
+            if station_reference > station + leash:
+                station_reference = station + leash
+            elif station_reference < station - leash:
+                station_reference = station - leash
+        station_error = station_reference - station
+        speed_error = target_speed - speed
+
+        if profile_preview is not None:
+            preview_speed = profile_preview.speed_mps if profile_preview.speed_mps > 0.0 else 0.0
+            preview_accel = profile_preview.accel_mps2
+            preview_advance = 0.5 * (target_speed + preview_speed) * preview_time
+        else:
+            preview_speed = target_speed + target_accel * preview_time
+            if preview_speed < 0.0:
+                stop_time = -target_speed / target_accel
+                preview_advance = 0.5 * target_speed * stop_time
+                preview_speed = 0.0
+                preview_accel = 0.0
+            else:
+                preview_advance = (target_speed + 0.5 * target_accel * preview_time) * preview_time
+                preview_accel = target_accel
+        preview_station_error = station_error + preview_advance
+        preview_speed_error = preview_speed - speed
+
+        # 2. gain scheduling, station PID, speed PID (integrators held against a clipped command)
+        if reverse:
+            schedule = "reverse"
+        elif abs(speed) <= conf.switch_speed:
+            schedule = "low_speed"
+        else:
+            schedule = "high_speed"
+        station_pid = self._station_pid
+        speed_pid = self._speed_pid
+        if schedule != self._schedule:
+            self._schedule = schedule
+            if schedule == "reverse":
+                station_pid.set_conf(conf.reverse_station_pid_conf)
+                speed_pid.set_conf(conf.reverse_speed_pid_conf)
+            else:
+                station_pid.set_conf(conf.station_pid_conf)
+                speed_pid.set_conf(conf.low_speed_pid_conf if schedule == "low_speed"
+                                   else conf.high_speed_pid_conf)
+
+        limit = conf.station_error_limit
+        station_input = preview_station_error if conf.enable_speed_station_preview else station_error
+        station_input = -limit if station_input < -limit else (limit if station_input > limit else station_input)
+        saturation = self._saturation if conf.enable_pedal_saturation_hold else 0
+        station_pid.integrator_hold = saturation * station_input > 0.0
+        speed_offset = station_pid.control(station_input, dt)
+        limit = conf.speed_controller_input_limit
+        speed_input = speed_offset + (preview_speed_error if conf.enable_speed_station_preview else speed_error)
+        speed_input = -limit if speed_input < -limit else (limit if speed_input > limit else speed_input)
+        hold = saturation * speed_input > 0.0
+        speed_pid.integrator_hold = hold
+        closeloop = speed_pid.control(speed_input, dt)
+        if gear == Gear.NEUTRAL:
+            speed_pid.reset_integral()
+            station_pid.reset_integral()
+
+        # 3.-4. slope compensation and the acceleration command
+        pitch_filtered = self._pitch_filter.filter(pitch)
+        slope = GRAVITY * _sin(pitch_filtered) * direction_sign
+        slope_used = slope if conf.enable_slope_offset else 0.0
+        accel_raw = closeloop + preview_accel + slope_used
+
+        # 5. modes: full stop, standstill, launch
+        target_stopped = (target_speed <= conf.max_abs_speed_when_stopped and target_accel <= 0.0
+                          and preview_speed <= conf.max_abs_speed_when_stopped)
+        vehicle_stopped = abs(speed) <= conf.standstill_speed
+        mode = lon_mode_transition(self._mode, target_stopped=target_stopped,
+                                   vehicle_stopped=vehicle_stopped, launch_done=self._launch_done)
+        full_stop = full_stop_transition(self._full_stop, cur.stop_distance_m, target_speed, conf)
+        accel_stop = accel_raw
+        if full_stop:
+            if accel_stop > conf.standstill_acceleration:
+                accel_stop = conf.standstill_acceleration
+            speed_pid.reset_integral()
+            station_pid.reset_integral()
+
+        table = self.table
+        speed_lookup = preview_speed if conf.use_preview_speed_for_table else speed
+        acc_limit_active = jerk_limit_active = False
+        saturation = 0
+        if mode == LonMode.STANDSTILL:
+            speed_pid.reset_integral()
+            station_pid.reset_integral()
+            station_reference = station
+            self._previous_accel_cmd = slope_used
+            if self._pedal != PedalMode.BRAKE:
+                self._pedal = PedalMode.BRAKE
+                self._pedal_time = 0.0
+            accel_cmd = conf.standstill_acceleration if accel_stop > conf.standstill_acceleration else accel_stop
+            coast = calibration_value = 0.0
+            throttle = 0.0
+            brake = conf.standstill_brake_pct
+            self._launch_done = False
+        else:
+            # limits: jerk around the previous command, then the acceleration bounds
+            previous = self._previous_accel_cmd
+            accel_cmd = accel_stop
+            low = previous + conf.min_jerk * dt
+            high = previous + conf.max_jerk * dt
+            if accel_cmd > high:
+                accel_cmd = high
+                jerk_limit_active = True
+            elif accel_cmd < low:
+                accel_cmd = low
+                jerk_limit_active = True
+            if accel_cmd > conf.max_acc:
+                accel_cmd = conf.max_acc
+                acc_limit_active = True
+            elif accel_cmd < conf.min_acc:
+                accel_cmd = conf.min_acc
+                acc_limit_active = True
+            self._previous_accel_cmd = accel_cmd
+            if accel_cmd < accel_stop - 1e-9:
+                saturation = 1
+            elif accel_cmd > accel_stop + 1e-9:
+                saturation = -1
+
+            # 6. pedal choice and the calibration lookup
+            coast = table.coast_acceleration(speed_lookup)
+            pedal = pedal_transition(self._pedal, accel_cmd, coast, self._pedal_time, conf)
+            if pedal != self._pedal:
+                self._pedal = pedal
+                self._pedal_time = 0.0
+            calibration_value = table.lookup(speed_lookup, accel_cmd)
+            if pedal == PedalMode.THROTTLE:
+                throttle = calibration_value if calibration_value > conf.throttle_deadzone else conf.throttle_deadzone
+                if throttle > 100.0:
+                    throttle = 100.0
+                brake = 0.0
+            elif pedal == PedalMode.BRAKE:
+                brake = -calibration_value if -calibration_value > conf.brake_deadzone else conf.brake_deadzone
+                if brake > 100.0:
+                    brake = 100.0
+                throttle = 0.0
+            else:
+                throttle = brake = 0.0
+            if gear == Gear.NEUTRAL:
+                throttle = 0.0
+            if mode == LonMode.LAUNCH:
+                if pedal == PedalMode.THROTTLE:
+                    self._launch_done = True
+                else:
+                    ramp = self._previous_brake - conf.standstill_release_rate * dt
+                    if ramp > brake:
+                        brake = ramp
+                    else:
+                        self._launch_done = True
+            else:
+                self._launch_done = False
+            if saturation == 0:
+                accel_low, accel_high = table.accel_range(speed_lookup)
+                if (pedal == PedalMode.THROTTLE and (accel_cmd > accel_high or throttle >= 100.0)):
+                    saturation = 1
+                elif pedal == PedalMode.BRAKE and (accel_cmd < accel_low or brake >= 100.0):
+                    saturation = -1
+        self._pedal_time += dt
+        self._saturation = saturation
+        self._mode = mode
+        self._full_stop = full_stop
+        self._previous_brake = brake
+        self._station = station
+        self._station_reference = station_reference
+        self._previous_speed = speed
+        self._previous_target_speed = target_speed
+        self._previous_target_accel = target_accel
+
+        debug = LonDebug(
+            station_reference, station, station_error, preview_station_error,
+            station_input,
+            target_speed, speed, speed_error, preview_speed, preview_speed_error, preview_accel,
+            speed_offset, speed_input, speed_pid.p, speed_pid.i, speed_pid.d,
+            station_pid.p, station_pid.i, hold, closeloop, pitch_filtered, slope,
+            accel_raw, accel_cmd, acc_limit_active, jerk_limit_active, full_stop,
+            mode == LonMode.STANDSTILL, mode == LonMode.LAUNCH, cur.stop_distance_m,
+            speed_lookup, accel_cmd, coast, int(self._pedal), calibration_value, saturation,
+            schedule, "")
+        command = LonCommand(accel_cmd, throttle, brake, debug)
+        self._last_command = command
+        return command
+
+    def _hold(self, reason: str, brake_pct: float, accel: float) -> LonCommand:
+        """Throttle 0 and ``brake_pct``; reset so that the next good step starts bumpless."""
+        self.reset()
+        self._previous_brake = brake_pct
+        command = LonCommand(accel, 0.0, brake_pct, LonDebug(input_fault=reason))
+        self._last_command = command
+        return command
+
+
+def _target_fault(target: LonTarget, prefix: str) -> str:
+    if not _isfinite(target.speed_mps):
+        return f"{prefix}.speed_mps"
+    if not _isfinite(target.accel_mps2):
+        return f"{prefix}.accel_mps2"
+    stop = target.stop_distance_m
+    if not (_isfinite(stop) or stop == math.inf):
+        return f"{prefix}.stop_distance_m"
+    return ""
+
+
+def _input_fault(state: LonState, target: LonTarget, dt: float) -> str:
+    """The name of the first unusable input, or ``""``."""
+    if not (_isfinite(dt) and dt > 0.0):
+        return "dt"
+    if not _isfinite(state.speed_mps):
+        return "state.speed_mps"
+    if not _isfinite(state.pitch_rad):
+        return "state.pitch_rad"
+    if state.accel_mps2 is not None and not _isfinite(state.accel_mps2):
+        return "state.accel_mps2"
+    return _target_fault(target, "target")
