@@ -1,0 +1,113 @@
+"""Benchmark log reading: our CandumpReader and iter_raw against python-can's CanutilsLogReader.
+
+Runs on the real RAV4 log from ../shared when present, else on a generated log
+of similar shape (about 135,000 frames, 8-byte payloads, ~80 ids) in a temp dir.
+Each reader runs ``--repeat`` times, interleaved, and the median is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import statistics
+import tempfile
+import time
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+
+import can
+
+from dbw_bridge.canlog import CandumpReader, Frame, format_candump_line
+
+RAV4_LOG = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "real" / \
+    "toyota_rav4_comma2k19" / "rav4_2018-08-02_segment40.log"
+
+
+def generate_log(path: Path, frames: int = 135_468, seed: int = 1) -> Path:
+    """Write a candump -L log shaped like a car's bus: ~80 standard ids, mostly 8-byte frames."""
+    rng = random.Random(seed)
+    ids = sorted(rng.sample(range(0x7FF), 80))
+    lengths = {i: rng.choice([8, 8, 8, 8, 5, 6, 4]) for i in ids}
+    t = 46408.5
+    with open(path, "w", encoding="ascii") as file:
+        for _ in range(frames):
+            t += rng.expovariate(1 / 0.00044)
+            can_id = rng.choice(ids)
+            data = rng.randbytes(lengths[can_id])
+            file.write(format_candump_line(Frame(t, "can0", can_id, data)))
+    return path
+
+
+def _count(iterable) -> int:
+    n = 0
+    for _ in iterable:
+        n += 1
+    return n
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("log", nargs="?", type=Path, help="candump -L log (default: RAV4 log or generated)")
+    parser.add_argument("--repeat", type=int, default=5, help="runs per reader; the median is reported")
+    parser.add_argument("--used-fraction", type=float, default=0.2,
+                        help="share of frames whose ids iter_raw(ids=...) keeps [0..1]")
+    args = parser.parse_args(argv)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = args.log or (RAV4_LOG if RAV4_LOG.exists() else generate_log(Path(tmp) / "generated.log"))
+        print(f"log: {path}")
+        with CandumpReader(path) as reader:
+            counts = Counter(reader.iter_raw())  # noqa: F841 (warm the page cache)
+        with CandumpReader(path) as reader:
+            per_id = Counter(can_id for _, _, can_id, _ in reader.iter_raw())
+        total = sum(per_id.values())
+        # The rarest ids first until about used_fraction of the frames are covered.
+        used: set[int] = set()
+        covered = 0
+        for can_id, n in sorted(per_id.items(), key=lambda kv: kv[1]):
+            if covered + n > args.used_fraction * total:
+                break
+            used.add(can_id)
+            covered += n
+
+        def ours() -> int:
+            with CandumpReader(path) as reader:
+                return _count(reader)
+
+        def raw() -> int:
+            with CandumpReader(path) as reader:
+                return _count(reader.iter_raw())
+
+        def raw_ids() -> int:
+            with CandumpReader(path) as reader:
+                _count(reader.iter_raw(ids=used))
+            return total
+
+        def python_can() -> int:
+            with can.CanutilsLogReader(path) as reader:
+                return _count(reader)
+
+        runs: dict[str, tuple[Callable[[], int], list[float]]] = {
+            "can.CanutilsLogReader (can.Message)": (python_can, []),
+            "CandumpReader (Frame)": (ours, []),
+            "CandumpReader.iter_raw() (tuples)": (raw, []),
+            f"CandumpReader.iter_raw(ids) ({len(used)} ids, {covered / total:.0%} of frames)": (raw_ids, []),
+        }
+        for _ in range(args.repeat):
+            for fn, times in runs.values():
+                start = time.perf_counter()
+                n = fn()
+                times.append(time.perf_counter() - start)
+                if n != total:
+                    raise SystemExit(f"frame count mismatch: {n} != {total}")
+        base = statistics.median(runs["can.CanutilsLogReader (can.Message)"][1])
+        print(f"{total:,} frames, median of {args.repeat} runs")
+        for name, (_, times) in runs.items():
+            median = statistics.median(times)
+            print(f"  {name:<58} {total / median:>12,.0f} frames/s  {base / median:5.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
