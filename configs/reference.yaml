@@ -12,12 +12,13 @@ bus:                      # flags of `dbw-bridge run` override these
   bitrate: 500000         # [bit/s]
 
 # End-to-end protection per message: crc8_j1850, toyota or none.
+# max_counter_delta 3 accepts a frame after up to two lost or corrupted ones.
 messages:
-  VEHICLE_SPEED_RPT: {e2e: crc8_j1850, max_counter_delta: 1}
-  GEAR_RPT:          {e2e: crc8_j1850, max_counter_delta: 1}
-  IMU_RPT:           {e2e: crc8_j1850, max_counter_delta: 1}
-  DRIVER_RPT:        {e2e: crc8_j1850, max_counter_delta: 1}
-  LON_TARGET:        {e2e: crc8_j1850, max_counter_delta: 1}
+  VEHICLE_SPEED_RPT: {e2e: crc8_j1850, max_counter_delta: 3}
+  GEAR_RPT:          {e2e: crc8_j1850, max_counter_delta: 3}
+  IMU_RPT:           {e2e: crc8_j1850, max_counter_delta: 3}
+  DRIVER_RPT:        {e2e: crc8_j1850, max_counter_delta: 3}
+  LON_TARGET:        {e2e: crc8_j1850, max_counter_delta: 3}
   THROTTLE_CMD:      {e2e: crc8_j1850}
   BRAKE_CMD:         {e2e: crc8_j1850}
   DBW_STATUS:        {e2e: crc8_j1850}

@@ -212,27 +212,60 @@ class _Loader:
             raise self.fail(where, f"expected a file path, got {value!r}")
         path = Path(value)
         if not path.is_absolute():
-            path = self.base / path
+            path = (self.base / path).resolve()
         if not path.is_file():
             raise self.fail(where, f"{value!r} not found (looked at {path})")
         return path
 
-    def message(self, codec: DbcCodec, name: Any, where: str) -> MessageLayout:
-        names = [m.name for m in codec.messages]
+    def message(self, catalog: _Catalog, name: Any, where: str) -> MessageLayout:
+        names = catalog.names
         if isinstance(name, int):
-            for m in codec.messages:
-                if m.frame_id == name:
-                    return m
-            raise self.fail(where, f"no message with frame id {name:#x} in the DBC")
+            if name not in catalog.ids:
+                raise self.fail(where, f"no message with frame id {name:#x} in the DBC")
+            name = catalog.ids[name]
         if not isinstance(name, str) or name not in names:
             raise self.fail(where, f"{name!r} is not a message of the DBC{did_you_mean(str(name), names)}")
-        return codec.message(name)
+        try:
+            return catalog.message(name)
+        except DbcError as error:
+            raise self.fail(where, str(error)) from error
 
     def signal(self, message: MessageLayout, name: Any, where: str) -> str:
         names = [s.name for s in message.signals]
         if not isinstance(name, str) or name not in names:
             raise self.fail(where, f"{name!r} is not a signal of {message.name}{did_you_mean(str(name), names)}")
         return name
+
+
+class _Catalog:
+    """The DBC's messages, compiled one by one on first use.
+
+    A real car's DBC may hold messages the codec refuses (overlapping
+    signals, say); only the messages a config uses need to compile.
+    """
+
+    def __init__(self, path: Path) -> None:
+        import cantools  # load time only
+
+        try:
+            text = path.read_text(encoding="cp1252")
+            self.db = cantools.database.can.Database(strict=False)
+            self.db.add_dbc_string(text)
+        except Exception as error:  # cantools raises several unrelated types
+            raise DbcError(f"{path}: {error}") from error
+        self.path = path
+        self.names = [m.name for m in self.db.messages]
+        self.ids = {m.frame_id: m.name for m in self.db.messages}
+        self._compiled: dict[str, MessageLayout] = {}
+
+    def message(self, name: str) -> MessageLayout:
+        if name not in self._compiled:
+            codec = DbcCodec.from_database(self.db, [name], source=str(self.path))
+            self._compiled[name] = codec.message(name)
+        return self._compiled[name]
+
+    def codec(self, names: list[str]) -> DbcCodec:
+        return DbcCodec.from_database(self.db, names, source=str(self.path))
 
 
 def load_config(path: str | Path, dbc: str | Path | None = None) -> BridgeConfig:
@@ -275,7 +308,7 @@ def config_from_mapping(
     else:
         dbc_path = loader.path(top["dbc"], "dbc")
     try:
-        full_codec = DbcCodec.from_file(dbc_path)
+        catalog = _Catalog(dbc_path)
     except DbcError as error:
         raise loader.fail("dbc", str(error)) from error
 
@@ -291,10 +324,10 @@ def config_from_mapping(
     except ConfigError as error:
         raise ConfigError(f"{source}: {error}") from error
 
-    inputs = _load_inputs(loader, full_codec, top.get("inputs"), safety)
-    outputs = _load_outputs(loader, full_codec, top.get("outputs"), cycle_time)
+    inputs = _load_inputs(loader, catalog, top.get("inputs"), safety)
+    outputs = _load_outputs(loader, catalog, top.get("outputs"), cycle_time)
     used = {i.message for i in inputs.values()} | {o.message for o in outputs.values()}
-    messages = _load_messages(loader, full_codec, top.get("messages"), used)
+    messages = _load_messages(loader, catalog, top.get("messages"), used)
     used |= set(messages)
 
     calibration_path = None
@@ -308,7 +341,7 @@ def config_from_mapping(
     elif "throttle" in outputs or "brake" in outputs:
         raise loader.fail("calibration", "not set: pedal outputs need a calibration table (CSV)")
 
-    codec = DbcCodec.from_file(dbc_path, messages=sorted(used)) if used else full_codec
+    codec = catalog.codec(sorted(used))
     return BridgeConfig(
         source=source,
         dbc_path=dbc_path,
@@ -333,7 +366,7 @@ INPUT_KEYS = ("message", "signal", "signals", "combine", "unit", "values", "time
 
 
 def _load_inputs(
-    loader: _Loader, codec: DbcCodec, section: Any, safety: SafetyConf
+    loader: _Loader, codec: _Catalog, section: Any, safety: SafetyConf
 ) -> dict[str, InputConfig]:
     section = loader.mapping(section, "inputs", tuple(INPUT_ROLES))
     result: dict[str, InputConfig] = {}
@@ -458,7 +491,7 @@ def _load_enum_values(loader: _Loader, layout: Any, role: str, values: Any, wher
 OUTPUT_KEYS_EXTRA = ("message", "period")
 
 
-def _load_outputs(loader: _Loader, codec: DbcCodec, section: Any, cycle_time: float) -> dict[str, OutputConfig]:
+def _load_outputs(loader: _Loader, codec: _Catalog, section: Any, cycle_time: float) -> dict[str, OutputConfig]:
     section = loader.mapping(section, "outputs", tuple(OUTPUT_ROLES))
     result: dict[str, OutputConfig] = {}
     for role, spec in section.items():
@@ -498,7 +531,7 @@ def _load_outputs(loader: _Loader, codec: DbcCodec, section: Any, cycle_time: fl
 MESSAGE_KEYS = ("e2e", "max_counter_delta", "options")
 
 
-def _load_messages(loader: _Loader, codec: DbcCodec, section: Any, used: set[str]) -> dict[str, MessageConfig]:
+def _load_messages(loader: _Loader, codec: _Catalog, section: Any, used: set[str]) -> dict[str, MessageConfig]:
     section = loader.mapping(section, "messages")
     result: dict[str, MessageConfig] = {}
     for name in section:

@@ -21,7 +21,10 @@ from dbw_bridge import __version__
 from dbw_bridge.errors import DbwError
 
 #: Subcommand modules, in the order ``--help`` lists them.
-SUBCOMMANDS: tuple[str, ...] = ()
+SUBCOMMANDS: tuple[str, ...] = (
+    "dbw_bridge.cli.check_config",
+    "dbw_bridge.cli.decode",
+)
 
 EXIT_OK = 0
 EXIT_FAILED = 1
