@@ -9,7 +9,10 @@ so the values are bit-identical to ``cantools`` (with ``decode_choices=False``).
 The source is compiled once; a frame then costs one dict lookup and one call.
 
 >>> codec = DbcCodec.from_file("dbc/dbw_reference.dbc")
->>> codec.decode(0x100, codec.encode("VEHICLE_SPEED_RPT", {...}))
+>>> codec.decode(0x101, bytes.fromhex("0300000000000500"))
+{'GEAR_STATE': 3, 'COUNTER': 5, 'CHECKSUM': 0}
+>>> codec.encode("GEAR_RPT", {"GEAR_STATE": 3, "COUNTER": 5, "CHECKSUM": 0}).hex()
+'0300000000000500'
 
 Float (IEEE) signals, multiplexed and container messages are refused at load
 with a :class:`~dbw_bridge.errors.DbcError`; ``messages=`` selects the others.
@@ -308,7 +311,7 @@ def _generate_source(layout: MessageLayout, ident: str) -> str:
         out.extend(items)
         out.append("    }")
     out.append("")
-    out.append(f"def encode_{ident}(values, _fb=int.from_bytes):")
+    out.append(f"def encode_{ident}(values, _fb=int.from_bytes, round=round, divmod=divmod):")
     if not layout.signals:
         out.append("    if values: _explain(values, None)")
         out.append(f"    return {bytes(n)!r}")
@@ -687,10 +690,9 @@ class DbcCodec:
         :raises DecodeError: unknown frame id, or a payload shorter than the message.
         """
         try:
-            fn = self._decoders[frame_id]
+            return self._decoders[frame_id](data)  # generated code raises no KeyError
         except KeyError:
             raise DecodeError(f"{self.source}: unknown frame id {_frame_id_text(frame_id)}") from None
-        return fn(data)
 
     def encode(self, name_or_frame_id: str | int, values: Mapping[str, float | int]) -> bytes:
         """The full-length payload for physical ``values`` (one per signal, no more).
@@ -701,7 +703,7 @@ class DbcCodec:
         """
         try:
             fn = self._encoders[name_or_frame_id]
-        except KeyError:
+        except (KeyError, TypeError):
             if isinstance(name_or_frame_id, str):
                 hint = _did_you_mean(name_or_frame_id, self._by_name)
                 raise EncodeError(f"{self.source}: no message named {name_or_frame_id!r}{hint}") from None
