@@ -1,0 +1,424 @@
+"""Fault injection for the simulated network, and bus-load accounting.
+
+Each fault is a small dataclass that the network applies to every frame a
+node sends (``apply``), in the order the scenario lists them. A fault
+matches a frame by sender node, frame ID and a time window ``[start, end)``
+on the virtual clock, and then drops it, delays it, flips bits, freezes its
+rolling counter, or (for :class:`StopNode`) silences a node altogether.
+
+Probabilistic faults draw from the network's one seeded
+:class:`random.Random`, so a run is reproducible.
+
+Bus load: :func:`frame_bits` counts the bits a classic CAN 2.0A/B frame
+occupies on the wire, with the stuff bits computed on the frame's actual bit
+sequence (SOF through the CRC), and :class:`BusLoadMeter` is a network tap
+that sums them.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import can
+
+from dbw_bridge.e2e import E2EScheme, make_scheme
+
+__all__ = [
+    "BusLoad",
+    "BusLoadMeter",
+    "CorruptByte",
+    "Delay",
+    "Drop",
+    "Fault",
+    "FreezeCounter",
+    "StopNode",
+    "bus_load",
+    "crc15",
+    "frame_bits",
+    "stuff_bit_count",
+]
+
+INF = math.inf
+
+
+def _ids(frame_ids: int | Sequence[int] | None) -> frozenset[int] | None:
+    if frame_ids is None:
+        return None
+    if isinstance(frame_ids, int):
+        return frozenset((frame_ids,))
+    return frozenset(int(i) for i in frame_ids)
+
+
+@dataclass
+class Fault:
+    """Base of every fault: which frames it touches, and the two hooks the network calls.
+
+    :param frame_ids: frame IDs the fault applies to (one int, several, or None for all).
+    :param sender: node name whose frames it applies to (None: any node).
+    :param start: window start, virtual time [s] (inclusive).
+    :param end: window end [s] (exclusive; inf = until the end of the run).
+    """
+
+    frame_ids: int | Sequence[int] | None = None
+    sender: str | None = None
+    start: float = 0.0
+    end: float = INF
+
+    def __post_init__(self) -> None:
+        if not self.start <= self.end:
+            raise ValueError(f"{type(self).__name__}: start {self.start} is after end {self.end}")
+        self._id_set = _ids(self.frame_ids)
+
+    @property
+    def onset(self) -> float:
+        """Virtual time [s] the fault begins; metrics measure reaction times from here."""
+        return self.start
+
+    def matches(self, sender: str, msg: can.Message, now: float) -> bool:
+        """Whether this frame, sent by ``sender`` at ``now``, is in the fault's scope."""
+        if not self.start <= now < self.end:
+            return False
+        if self.sender is not None and sender != self.sender:
+            return False
+        return self._id_set is None or msg.arbitration_id in self._id_set
+
+    def reset(self) -> None:
+        """Forget per-run state (called by the network at construction)."""
+
+    def apply(self, sender: str, msg: can.Message, now: float,
+              rng: random.Random) -> tuple[can.Message | None, float]:
+        """Return the frame to pass on (None: dropped) and the extra delay [s]."""
+        return msg, 0.0
+
+    def stop_time(self, node: str) -> float | None:
+        """Virtual time [s] at which ``node`` is switched off by this fault, or None."""
+        return None
+
+
+def _with_data(msg: can.Message, data: bytes | bytearray) -> can.Message:
+    """A copy of ``msg`` with a new payload (the sender's message is never mutated)."""
+    return can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                       is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                       dlc=len(data), data=bytes(data), channel=msg.channel)
+
+
+@dataclass
+class Drop(Fault):
+    """Drop matching frames.
+
+    Each matching frame starts a burst with ``probability``; a burst drops that
+    frame and the next ``burst_length - 1`` matching frames. The default
+    (probability 1) drops every matching frame in the window.
+
+    :param probability: chance [0..1] that a matching frame starts a burst.
+    :param burst_length: frames dropped per burst (>= 1).
+    """
+
+    probability: float = 1.0
+    burst_length: int = 1
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0.0 <= self.probability <= 1.0:
+            raise ValueError(f"Drop: probability must be in 0..1, got {self.probability}")
+        if self.burst_length < 1:
+            raise ValueError(f"Drop: burst_length must be >= 1, got {self.burst_length}")
+        self._left = 0
+
+    def reset(self) -> None:
+        self._left = 0
+
+    def apply(self, sender, msg, now, rng):
+        if not self.matches(sender, msg, now):
+            return msg, 0.0
+        if self._left > 0:
+            self._left -= 1
+            return None, 0.0
+        if self.probability >= 1.0 or rng.random() < self.probability:
+            self._left = self.burst_length - 1
+            return None, 0.0
+        return msg, 0.0
+
+
+@dataclass
+class Delay(Fault):
+    """Deliver matching frames ``delay_s`` later (rounded up to the network's tick).
+
+    :param delay_s: extra latency [s] (> 0).
+    """
+
+    delay_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.delay_s > 0:
+            raise ValueError(f"Delay: delay_s must be > 0, got {self.delay_s}")
+
+    def apply(self, sender, msg, now, rng):
+        if self.matches(sender, msg, now):
+            return msg, self.delay_s
+        return msg, 0.0
+
+
+@dataclass
+class CorruptByte(Fault):
+    """XOR byte ``byte_index`` of matching frames with ``xor_mask`` (with ``probability``).
+
+    The checksum is left as it was, so an E2E receiver sees a bad CRC.
+
+    :param byte_index: payload byte to corrupt (0-based).
+    :param xor_mask: bits to flip (1..255).
+    :param probability: chance [0..1] that a matching frame is corrupted.
+    """
+
+    byte_index: int = 0
+    xor_mask: int = 0x01
+    probability: float = 1.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 1 <= self.xor_mask <= 0xFF:
+            raise ValueError(f"CorruptByte: xor_mask must be in 1..255, got {self.xor_mask}")
+        if self.byte_index < 0:
+            raise ValueError(f"CorruptByte: byte_index must be >= 0, got {self.byte_index}")
+        if not 0.0 <= self.probability <= 1.0:
+            raise ValueError(f"CorruptByte: probability must be in 0..1, got {self.probability}")
+
+    def apply(self, sender, msg, now, rng):
+        if not self.matches(sender, msg, now) or self.byte_index >= len(msg.data):
+            return msg, 0.0
+        if self.probability < 1.0 and rng.random() >= self.probability:
+            return msg, 0.0
+        data = bytearray(msg.data)
+        data[self.byte_index] ^= self.xor_mask
+        return _with_data(msg, data), 0.0
+
+
+@dataclass
+class FreezeCounter(Fault):
+    """The sender's rolling counter stops advancing, while data and checksum stay consistent.
+
+    Inside the window every matching frame carries the counter its ID had just
+    before the window (the last counter seen, or the first frame's own if the ID
+    was never seen), and its checksum is recomputed with ``scheme``, so a
+    receiver sees valid but stale frames (E2E ``STALE_COUNTER``).
+
+    :param scheme: E2E scheme name of the frames (see :mod:`dbw_bridge.e2e`).
+    """
+
+    scheme: str = "crc8_j1850"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self._schemes: dict[int, E2EScheme] = {}
+        self._last: dict[int, int] = {}
+        self._frozen: dict[int, int] = {}
+        make_scheme(self.scheme, 8)  # fail early on an unknown scheme name
+
+    def reset(self) -> None:
+        self._last.clear()
+        self._frozen.clear()
+
+    def _scheme(self, dlc: int) -> E2EScheme:
+        scheme = self._schemes.get(dlc)
+        if scheme is None:
+            scheme = self._schemes[dlc] = make_scheme(self.scheme, dlc)
+        return scheme
+
+    def apply(self, sender, msg, now, rng):
+        if (self.sender is not None and sender != self.sender) or (
+                self._id_set is not None and msg.arbitration_id not in self._id_set):
+            return msg, 0.0
+        scheme = self._scheme(len(msg.data))
+        fid = msg.arbitration_id
+        counter = scheme.counter(msg.data)
+        if counter is None:
+            return msg, 0.0
+        if not self.start <= now < self.end:
+            self._last[fid] = counter
+            return msg, 0.0
+        frozen = self._frozen.get(fid)
+        if frozen is None:
+            frozen = self._frozen[fid] = self._last.get(fid, counter)
+        buf = bytearray(msg.data)
+        scheme.apply(fid, buf, frozen)
+        return _with_data(msg, buf), 0.0
+
+
+@dataclass
+class StopNode(Fault):
+    """Switch node ``node`` off at ``start``: no more polls, no frames in either direction.
+
+    :param node: the node's name in the network.
+    """
+
+    node: str = ""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.node:
+            raise ValueError("StopNode: node name is required")
+
+    def stop_time(self, node: str) -> float | None:
+        return self.start if node == self.node else None
+
+
+# -- bus load -------------------------------------------------------------------
+
+_CRC15_POLY = 0x4599
+
+
+def _crc15_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte << 7
+        for _ in range(8):
+            crc = (crc << 1) ^ _CRC15_POLY if crc & 0x4000 else crc << 1
+            crc &= 0x7FFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC15_TABLE = _crc15_table()
+
+
+def crc15(value: int, nbits: int) -> int:
+    """CAN's CRC-15 (poly 0x4599, init 0) over the ``nbits`` low bits of ``value``, MSB first."""
+    crc = 0
+    rest = nbits % 8
+    pos = nbits
+    for _ in range(rest):
+        pos -= 1
+        bit = (value >> pos) & 1
+        crc = ((crc << 1) ^ _CRC15_POLY if ((crc >> 14) ^ bit) & 1 else crc << 1) & 0x7FFF
+    table = _CRC15_TABLE
+    while pos:
+        pos -= 8
+        crc = ((crc << 8) & 0x7FFF) ^ table[((crc >> 7) ^ (value >> pos)) & 0xFF]
+    return crc
+
+
+_RUN4 = re.compile("0{4,}|1{4,}")
+
+
+def stuff_bit_count(bits: str) -> int:
+    """Stuff bits a transmitter inserts into ``bits`` (a '0'/'1' string).
+
+    After five equal bits a complementary bit is inserted, and that stuff bit
+    counts towards the next run: a run of ``n`` equal bits (plus one carried
+    stuff bit when the previous run ended exactly on a stuff bit) gets
+    ``n // 5`` stuff bits. Only runs of 4 or more can be affected, so only
+    those are visited. A stuff bit after the very last bit counts, as on the wire.
+    """
+    count = 0
+    carry = 0
+    prev_end = -1
+    for match in _RUN4.finditer(bits):
+        start, end = match.span()
+        n = end - start + (carry if start == prev_end else 0)
+        k = n // 5
+        count += k
+        carry = 1 if k and n % 5 == 0 else 0
+        prev_end = end
+    return count
+
+
+# CRC delimiter, ACK slot, ACK delimiter, 7 EOF bits, 3 intermission bits.
+_FIXED_TAIL_BITS = 13
+
+
+def frame_bits(arbitration_id: int, data: bytes | bytearray = b"", is_extended_id: bool = False,
+               is_remote_frame: bool = False, dlc: int | None = None) -> int:
+    """Bits a classic CAN frame occupies on the bus, including stuff bits and intermission.
+
+    The stuffed part (SOF, arbitration, control, data, CRC-15) is built bit by
+    bit and its stuff bits counted exactly; the fixed-form tail (CRC and ACK
+    delimiters, ACK slot, EOF, 3-bit intermission) adds 13 bits.
+
+    :raises ValueError: more than 8 data bytes (CAN FD is not modelled) or an ID too wide.
+    """
+    n = len(data)
+    if n > 8:
+        raise ValueError(f"classic CAN carries at most 8 data bytes, got {n}")
+    if dlc is None:
+        dlc = n
+    if is_extended_id:
+        if not 0 <= arbitration_id < 1 << 29:
+            raise ValueError(f"extended ID 0x{arbitration_id:X} does not fit 29 bits")
+        base, ext = arbitration_id >> 18, arbitration_id & 0x3FFFF
+        # SOF, ID-A(11), SRR=1, IDE=1, ID-B(18), RTR, r1=0, r0=0, DLC(4)
+        header = (((((base << 2) | 0b11) << 18 | ext) << 1 | int(is_remote_frame)) << 2) << 4 | dlc
+        header_bits = 1 + 11 + 2 + 18 + 1 + 2 + 4
+    else:
+        if not 0 <= arbitration_id < 1 << 11:
+            raise ValueError(f"standard ID 0x{arbitration_id:X} does not fit 11 bits")
+        # SOF=0, ID(11), RTR, IDE=0, r0=0, DLC(4)
+        header = ((arbitration_id << 1 | int(is_remote_frame)) << 2) << 4 | dlc
+        header_bits = 1 + 11 + 1 + 2 + 4
+    if is_remote_frame:
+        n = 0
+    value = header
+    for byte in data[:n]:
+        value = (value << 8) | byte
+    nbits = header_bits + 8 * n
+    crc = crc15(value, nbits)
+    value = (value << 15) | crc
+    nbits += 15
+    stuffed = format(value, f"0{nbits}b")
+    return nbits + stuff_bit_count(stuffed) + _FIXED_TAIL_BITS
+
+
+class BusLoad(NamedTuple):
+    """Bus load over a period: bits per second and the fraction of the bitrate."""
+
+    bits_per_s: float
+    fraction: float
+
+
+def bus_load(total_bits: int, duration_s: float, bitrate: int = 500_000) -> BusLoad:
+    """Average load of ``total_bits`` over ``duration_s`` on a ``bitrate`` bus.
+
+    :raises ValueError: duration or bitrate not positive.
+    """
+    if duration_s <= 0 or bitrate <= 0:
+        raise ValueError(f"duration_s and bitrate must be > 0, got {duration_s}, {bitrate}")
+    bps = total_bits / duration_s
+    return BusLoad(bps, bps / bitrate)
+
+
+@dataclass
+class BusLoadMeter:
+    """Network tap summing the on-wire bits of every delivered frame.
+
+    Frame sizes are cached by content, since periodic frames repeat.
+    """
+
+    bitrate: int = 500_000
+    total_bits: int = 0
+    frames: int = 0
+    first_time: float | None = None
+    last_time: float = 0.0
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    def __call__(self, sender: str, msg: can.Message, now: float) -> None:
+        key = (msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, bytes(msg.data))
+        bits = self._cache.get(key)
+        if bits is None:
+            if len(self._cache) > 100_000:
+                self._cache.clear()
+            bits = self._cache[key] = frame_bits(msg.arbitration_id, msg.data, msg.is_extended_id,
+                                                 msg.is_remote_frame, msg.dlc)
+        self.total_bits += bits
+        self.frames += 1
+        if self.first_time is None:
+            self.first_time = now
+        self.last_time = now
+
+    def load(self, duration_s: float) -> BusLoad:
+        """Average load over ``duration_s`` [s] (normally the run's length)."""
+        return bus_load(self.total_bits, duration_s, self.bitrate)

@@ -1,0 +1,274 @@
+"""A simulated CAN network on virtual time.
+
+Nodes exchange :class:`can.Message` objects on a 1 ms grid (``step_s``).
+Nothing reads a clock: time is an integer tick count, so a run is exactly
+reproducible for a given seed. Every frame a node sends passes through the
+fault chain (:mod:`dbw_bridge.sim.faults`) and is then delivered, at the same
+virtual instant or later if delayed, to every *other* node and to every tap.
+
+Idle nodes cost nothing: a node may declare ``next_wakeup(now) -> float``
+(see :class:`Node`), and the network jumps straight from one event to the
+next instead of visiting every millisecond. A node without ``next_wakeup``
+is polled on every tick.
+
+Order inside one tick (deterministic): first the delayed frames that fall
+due, in the order they were sent; then every node whose wake-up is due, in
+the order of the ``nodes`` mapping. A frame is delivered as soon as it is
+sent, so a node polled later in the same tick already sees it.
+"""
+
+from __future__ import annotations
+
+import heapq
+import importlib
+import logging
+import math
+import random
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any, Protocol, runtime_checkable
+
+import can
+
+from dbw_bridge.sim.faults import Fault
+
+log = logging.getLogger(__name__)
+
+#: ``tap(sender, msg, now)``: called for every delivered frame.
+Tap = Callable[[str, can.Message, float], None]
+
+_EPS = 1e-9
+
+
+@runtime_checkable
+class Node(Protocol):
+    """What a simulated node implements.
+
+    ``start(now)`` is called once before the first poll. ``on_frame(msg, now)``
+    receives every frame the *other* nodes sent (never the node's own).
+    ``poll(now)`` is called on every due tick and returns the frames to send
+    at ``now``; the network sets their ``timestamp``, so a node should not
+    reuse a message object after returning it.
+
+    Optional: ``next_wakeup(now) -> float`` gives the virtual time of the next
+    poll the node wants after being polled (or started) at ``now``. Without
+    it, the node is polled every tick. A node driven by frames only (it reacts
+    in ``on_frame`` and sends in its next poll) should still declare its
+    cadence, e.g. 10 ms.
+    """
+
+    def start(self, now: float) -> None: ...
+
+    def on_frame(self, msg: can.Message, now: float) -> None: ...
+
+    def poll(self, now: float) -> Iterable[can.Message]: ...
+
+
+def load_node_class(path: str) -> type:
+    """Import a node class named ``"package.module:ClassName"``.
+
+    Scenarios name their nodes this way, so a user's own vehicle model can be
+    plugged in from ``PYTHONPATH``.
+
+    :raises ValueError: the path is malformed, the module cannot be imported,
+        the attribute is missing, or it is not a class with the Node methods.
+    """
+    module_name, sep, attr = path.partition(":")
+    if not sep or not module_name or not attr:
+        raise ValueError(f"node class {path!r}: expected 'package.module:ClassName'")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        raise ValueError(f"node class {path!r}: cannot import module {module_name!r}: {error}") from error
+    obj: Any = module
+    for part in attr.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError:
+            raise ValueError(f"node class {path!r}: module {module_name!r} has no attribute {attr!r}") from None
+    if not isinstance(obj, type):
+        raise ValueError(f"node class {path!r}: {attr!r} is not a class")
+    missing = [name for name in ("start", "on_frame", "poll") if not callable(getattr(obj, name, None))]
+    if missing:
+        raise ValueError(f"node class {path!r}: not a Node, missing method(s) {', '.join(missing)}")
+    return obj
+
+
+class SimNetwork:
+    """Virtual CAN bus joining named nodes, with fault injection and taps.
+
+    :param nodes: node name -> node; the mapping's order is the poll order.
+    :param faults: fault objects applied to every frame in order
+        (:class:`dbw_bridge.sim.faults.Fault`).
+    :param seed: seeds the one :class:`random.Random` that every probabilistic
+        fault draws from.
+    :param step_s: tick length [s]; every event falls on this grid.
+    :param taps: observers called as ``tap(sender, msg, now)`` for every
+        delivered frame (bus log, metrics, bus load).
+    """
+
+    def __init__(
+        self,
+        nodes: Mapping[str, Node],
+        faults: Sequence[Fault] = (),
+        seed: int = 0,
+        step_s: float = 0.001,
+        taps: Sequence[Tap] = (),
+    ) -> None:
+        if step_s <= 0 or not math.isfinite(step_s):
+            raise ValueError(f"step_s must be a positive number, got {step_s!r}")
+        if not nodes:
+            raise ValueError("a network needs at least one node")
+        self.nodes: dict[str, Node] = dict(nodes)
+        self.faults: tuple[Fault, ...] = tuple(faults)
+        self.step_s = step_s
+        self.rng = random.Random(seed)
+        self._taps: list[Tap] = list(taps)
+        self._tick = -1  # last processed tick; -1 before start
+        self._started = False
+        self._seq = 0
+        self._delayed: list[tuple[int, int, str, can.Message]] = []
+        names = list(self.nodes)
+        # Per sender: the receivers' bound on_frame methods, precomputed.
+        self._receivers = {
+            name: [(other, self.nodes[other].on_frame) for other in names if other != name] for name in names
+        }
+        self._polls = {name: node.poll for name, node in self.nodes.items()}
+        self._wakeup = {
+            name: getattr(node, "next_wakeup", None) for name, node in self.nodes.items()
+        }
+        self._next_tick: dict[str, int] = {name: 0 for name in names}
+        self._stop_tick: dict[str, int] = {}
+        for fault in self.faults:
+            fault.reset()
+            for name in names:
+                t = fault.stop_time(name)
+                if t is not None:
+                    tick = self._to_tick(t)
+                    self._stop_tick[name] = min(tick, self._stop_tick.get(name, tick))
+        unknown = {getattr(f, "node", None) for f in self.faults} - set(names) - {None}
+        if unknown:
+            raise ValueError(f"faults name unknown node(s): {', '.join(sorted(map(str, unknown)))}")
+        self.frames_sent = 0
+        self.frames_delivered = 0
+        self.frames_dropped = 0
+
+    # -- time ---------------------------------------------------------------
+
+    @property
+    def now(self) -> float:
+        """Virtual time of the last processed tick [s] (0 before start)."""
+        return max(self._tick, 0) * self.step_s
+
+    def _to_tick(self, t: float) -> int:
+        return math.ceil(t / self.step_s - 1e-6)
+
+    def add_tap(self, tap: Tap) -> None:
+        """Observe every delivered frame from now on."""
+        self._taps.append(tap)
+
+    def is_stopped(self, name: str) -> bool:
+        """Whether a StopNode fault has switched node ``name`` off by now."""
+        stop = self._stop_tick.get(name)
+        return stop is not None and self._tick >= stop
+
+    # -- running ------------------------------------------------------------
+
+    def start(self) -> None:
+        """Call every node's ``start(0.0)``; done automatically by the first step or run."""
+        if self._started:
+            return
+        self._started = True
+        for node in self.nodes.values():
+            node.start(0.0)
+
+    def step(self) -> None:
+        """Process the next tick (polling due nodes and delivering frames)."""
+        self.start()
+        self._process(self._tick + 1)
+
+    def run(self, until: float, on_frame: Tap | None = None) -> None:
+        """Run until virtual time ``until`` [s] (inclusive), jumping over idle ticks.
+
+        :param on_frame: an extra tap for this run only.
+        """
+        self.start()
+        end = self._to_tick(until)
+        if on_frame is not None:
+            self._taps.append(on_frame)
+        try:
+            next_tick = self._next_tick
+            delayed = self._delayed
+            while True:
+                tick = min(next_tick.values()) if next_tick else end + 1
+                if delayed and delayed[0][0] < tick:
+                    tick = delayed[0][0]
+                tick = max(tick, self._tick + 1)
+                if tick > end:
+                    break
+                self._process(tick)
+            self._tick = max(self._tick, end)
+        finally:
+            if on_frame is not None:
+                self._taps.remove(on_frame)
+
+    def _process(self, tick: int) -> None:
+        self._tick = tick
+        now = tick * self.step_s
+        delayed = self._delayed
+        while delayed and delayed[0][0] <= tick:
+            _, _, sender, msg = heapq.heappop(delayed)
+            self._deliver(sender, msg, now)
+        step_s = self.step_s
+        for name, due in list(self._next_tick.items()):
+            if due > tick:
+                continue
+            stop = self._stop_tick.get(name)
+            if stop is not None and tick >= stop:
+                del self._next_tick[name]
+                log.debug("node %s stopped at %.3f s", name, now)
+                continue
+            for msg in self._polls[name](now):
+                self._send(name, msg, now)
+            wakeup = self._wakeup[name]
+            if wakeup is None:
+                self._next_tick[name] = tick + 1
+            else:
+                nxt = math.ceil(wakeup(now) / step_s - 1e-6)
+                self._next_tick[name] = nxt if nxt > tick else tick + 1
+
+    def _send(self, sender: str, msg: can.Message, now: float) -> None:
+        self.frames_sent += 1
+        delay = 0.0
+        if self.faults:
+            rng = self.rng
+            for fault in self.faults:
+                result, extra = fault.apply(sender, msg, now, rng)
+                if result is None:
+                    self.frames_dropped += 1
+                    return
+                msg = result
+                delay += extra
+        if delay > 0:
+            due = self._to_tick(now + delay)
+            if due > self._tick:
+                self._seq += 1
+                heapq.heappush(self._delayed, (due, self._seq, sender, msg))
+                return
+        self._deliver(sender, msg, now)
+
+    def _deliver(self, sender: str, msg: can.Message, now: float) -> None:
+        msg.timestamp = now
+        self.frames_delivered += 1
+        stop_tick = self._stop_tick
+        for name, on_frame in self._receivers[sender]:
+            if stop_tick and name in stop_tick and self._tick >= stop_tick[name]:
+                continue
+            on_frame(msg, now)
+        for tap in self._taps:
+            tap(sender, msg, now)
+
+
+def periodic_wakeup(now: float, period: float) -> float:
+    """Next multiple of ``period`` strictly after ``now`` (helper for ``next_wakeup``)."""
+    k = math.floor(now / period + _EPS) + 1
+    return k * period
