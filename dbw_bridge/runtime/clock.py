@@ -1,0 +1,52 @@
+"""Clocks for the daemon: the monotonic clock and absolute-deadline sleeping.
+
+The control loop never calls :mod:`time` itself; it is given a clock object
+with ``monotonic()`` and ``sleep_until(deadline)``, so a test or a simulation
+can drive it with a clock of its own.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol
+
+
+class Clock(Protocol):
+    """What the daemon needs from a clock: monotonic seconds and sleeping to an absolute time."""
+
+    def monotonic(self) -> float:
+        """Seconds on a clock that never goes backwards (arbitrary origin)."""
+        ...
+
+    def sleep_until(self, deadline: float) -> None:
+        """Return at ``deadline`` (on :meth:`monotonic`'s scale) or as soon as possible after it."""
+        ...
+
+
+class MonotonicClock:
+    """:func:`time.monotonic` and :func:`time.sleep` towards an absolute deadline.
+
+    Sleeping to an absolute deadline (not for a relative period) is what keeps
+    the control period from drifting: a late wake-up makes one cycle late, not
+    every cycle after it. ``spin`` [s] optionally busy-waits the last part of
+    each sleep for a tighter wake-up, at the price of CPU time (default 0:
+    the kernel timer's slack, typically 50-100 us on Linux, is good enough).
+    """
+
+    __slots__ = ("spin",)
+
+    def __init__(self, spin: float = 0.0) -> None:
+        if spin < 0:
+            raise ValueError(f"spin must be >= 0 s, got {spin!r}")
+        self.spin = spin
+
+    def monotonic(self) -> float:
+        return time.monotonic()
+
+    def sleep_until(self, deadline: float) -> None:
+        delay = deadline - time.monotonic() - self.spin
+        if delay > 0:
+            time.sleep(delay)
+        if self.spin:
+            while time.monotonic() < deadline:
+                pass
