@@ -24,6 +24,7 @@ from dbw_bridge.errors import DbwError
 SUBCOMMANDS: tuple[str, ...] = (
     "dbw_bridge.cli.check_config",
     "dbw_bridge.cli.decode",
+    "dbw_bridge.cli.run",
 )
 
 EXIT_OK = 0
