@@ -101,14 +101,20 @@ def _wants_float(f: dataclasses.Field[Any], value: Any) -> bool:
             and not isinstance(value, bool))
 
 
-def parameter_rows(obj: Any, prefix: str = "") -> Iterator[tuple[str, Any, str, str]]:
-    """``(name, default, unit, doc)`` for every leaf field, nested names dotted."""
+def parameter_rows(obj: Any, prefix: str = "",
+                   context: str = "") -> Iterator[tuple[str, Any, str, str]]:
+    """``(name, default, unit, doc)`` for every leaf field, nested names dotted.
+
+    A nested field's doc is prefixed with its parent's doc, which says what
+    ``in`` and ``out`` are for the nested units.
+    """
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
+        doc = f.metadata.get("doc", "")
         if dataclasses.is_dataclass(value):
-            yield from parameter_rows(value, f"{prefix}{f.name}.")
+            yield from parameter_rows(value, f"{prefix}{f.name}.", f"{doc}: ")
         else:
-            yield (f"{prefix}{f.name}", value, f.metadata.get("unit", ""), f.metadata.get("doc", ""))
+            yield (f"{prefix}{f.name}", value, f.metadata.get("unit", ""), context + doc)
 
 
 def format_default(value: Any) -> str:

@@ -42,20 +42,20 @@ class LonControllerConf:
     # station loop
     station_pid_conf: PidConf = param(PidConf(kp=0.2, ki=0.0, kd=0.0, integrator_enable=False,
                                                               integrator_saturation_level=0.3),
-                                      "[m/s per m]", "station PID: station error -> speed offset")
+                                      "[-]", "station PID (in: station error [m], out: speed offset [m/s])")
     station_error_limit: float = param(2.0, "[m]", "station error clamp, also the leash of the station reference", minimum=0.0)
     station_reference_leash: bool = param(True, "[-]", "keep the station reference within station_error_limit of the car, as a planner's replan would, so a lag is not paid back later")
 
     # speed loop and gain scheduling
     low_speed_pid_conf: PidConf = param(PidConf(kp=2.0, ki=0.3, kd=0.0, integrator_saturation_level=0.3),
-                                        "[m/s^2 per m/s]", "speed PID at or below switch_speed")
+                                        "[-]", "speed PID at or below switch_speed (in: speed error [m/s], out: acceleration [m/s^2])")
     high_speed_pid_conf: PidConf = param(PidConf(kp=1.0, ki=0.3, kd=0.0, integrator_saturation_level=0.3),
-                                         "[m/s^2 per m/s]", "speed PID above switch_speed")
+                                         "[-]", "speed PID above switch_speed (in: speed error [m/s], out: acceleration [m/s^2])")
     switch_speed: float = param(3.0, "[m/s]", "low/high speed PID switch speed", minimum=0.0)
     reverse_station_pid_conf: PidConf = param(PidConf(kp=0.4, ki=0.1, kd=0.0, integrator_saturation_level=0.5),
-                                              "[m/s per m]", "station PID when the target is in reverse")
+                                              "[-]", "station PID in reverse (in: station error [m], out: speed offset [m/s])")
     reverse_speed_pid_conf: PidConf = param(PidConf(kp=0.8, ki=0.3, kd=0.0, integrator_saturation_level=0.5),
-                                            "[m/s^2 per m/s]", "speed PID when the target is in reverse")
+                                            "[-]", "speed PID in reverse (in: speed error [m/s], out: acceleration [m/s^2])")
     speed_controller_input_limit: float = param(1.5, "[m/s]", "clamp of speed offset + speed error fed to the speed PID", minimum=0.0)
 
     # slope compensation

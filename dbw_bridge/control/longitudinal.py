@@ -358,9 +358,9 @@ class LonController:
             station_pid.reset_integral()
             station_reference = station
             self._previous_accel_cmd = slope_used
-            if self._pedal != PedalMode.BRAKE:
-                self._pedal = PedalMode.BRAKE
-                self._pedal_time = 0.0
+            # the hold is not a pedal decision: leave the launch free of the dwell time
+            self._pedal = PedalMode.BRAKE
+            self._pedal_time = math.inf
             accel_cmd = conf.standstill_acceleration if accel_stop > conf.standstill_acceleration else accel_stop
             coast = calibration_value = 0.0
             throttle = 0.0

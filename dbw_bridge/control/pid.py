@@ -20,15 +20,15 @@ from dbw_bridge.control._conf import check_ranges, param
 class PidConf:
     """Gains and limits of one PID controller (Apollo's ``PidConf`` field names)."""
 
-    kp: float = param(0.0, "[-]", "proportional gain", minimum=0.0)
-    ki: float = param(0.0, "[1/s]", "integral gain (applied before integrating)", minimum=0.0)
-    kd: float = param(0.0, "[s]", "derivative gain", minimum=0.0)
+    kp: float = param(0.0, "[out/in]", "proportional gain", minimum=0.0)
+    ki: float = param(0.0, "[out/(in*s)]", "integral gain (applied before integrating)", minimum=0.0)
+    kd: float = param(0.0, "[out*s/in]", "derivative gain", minimum=0.0)
     kaw: float = param(0.0, "[-]", "back-calculation anti-windup gain (PIDBC only)", minimum=0.0)
     integrator_enable: bool = param(True, "[-]", "integrate at all; false keeps the integral at 0")
     integrator_saturation_level: float = param(
-        math.inf, "[output unit]", "integral clamped to +/- this (PID only)", minimum=0.0)
+        math.inf, "[out]", "integral clamped to +/- this (PID only)", minimum=0.0)
     output_saturation_level: float = param(
-        math.inf, "[output unit]", "output clamped to +/- this (PIDBC and PIDIC only)", minimum=0.0)
+        math.inf, "[out]", "output clamped to +/- this (PIDBC and PIDIC only)", minimum=0.0)
 
     def __post_init__(self) -> None:
         check_ranges(self)
