@@ -83,6 +83,7 @@ class Cycle:
     t: float
     frames: list[can.Message]
     state: int  # the bridge's state after the step (checked against DBW_STATUS when sent)
+    command: object = None  # the bridge's PedalCommand of the cycle
 
     def by_name(self, name: str) -> can.Message | None:
         fid = DB.get_message_by_name(name).frame_id
@@ -137,7 +138,7 @@ class Harness:
                     self.last_sent[name] = self.t
             frames = self.bridge.step(self.t)
             status = next((f for f in frames if f.arbitration_id == 0x202), None)
-            cycle = Cycle(self.t, frames, int(self.bridge.state))
+            cycle = Cycle(self.t, frames, int(self.bridge.state), self.bridge.last_cycle.command)
             if status is not None:
                 assert decode(status)["DBW_STATE"] == cycle.state, "DBW_STATUS disagrees with the bridge state"
             out.append(cycle)

@@ -23,11 +23,13 @@ def config():
     return load_reference_config()
 
 
-def check_outputs(bridge: Bridge, frames: list[can.Message]) -> None:
-    """The envelope's promises, read back from the frames the bridge sent."""
-    state = bridge.state
-    cmd = bridge.last_cycle.command
-    assert math.isfinite(cmd.throttle_pct) and math.isfinite(cmd.brake_pct) and math.isfinite(cmd.accel_cmd)
+def check_outputs(bridge: Bridge, frames: list[can.Message], state: DbwState | None = None, cmd=None) -> None:
+    """The envelope's promises, read back from the frames the bridge sent in a cycle ending in ``state``."""
+    if state is None:  # checked right after the step
+        state = bridge.state
+        cmd = bridge.last_cycle.command
+    if cmd is not None:
+        assert math.isfinite(cmd.throttle_pct) and math.isfinite(cmd.brake_pct) and math.isfinite(cmd.accel_cmd)
     values = {}
     for f in frames:
         assert crc_ok(f)
@@ -96,10 +98,10 @@ def test_random_inputs_and_faults_never_break_the_envelope(config, segments):
     # always start with a clean engagement attempt so ENGAGED is actually explored
     h.inputs = CarInputs(VEH_SPEED=10.0, DIRECTION=1, TARGET_SPEED=3.0)
     for cycle in h.run(0.2):
-        check_outputs(h.bridge, cycle.frames)
+        check_outputs(h.bridge, cycle.frames, DbwState(cycle.state), cycle.command)
     h.inputs.ENGAGE_REQUEST = 1
     for cycle in h.run(0.04):
-        check_outputs(h.bridge, cycle.frames)
+        check_outputs(h.bridge, cycle.frames, DbwState(cycle.state), cycle.command)
     assert h.bridge.state == DbwState.ENGAGED  # every example starts from an engaged bridge
     for duration, values, silenced, corrupt, frozen, error_frame, bus_error in segments:
         for key, value in values.items():
@@ -112,7 +114,7 @@ def test_random_inputs_and_faults_never_break_the_envelope(config, segments):
         else:
             h.bridge.on_bus_ok(h.t)
         for cycle in h.run(duration):
-            check_outputs(h.bridge, cycle.frames)
+            check_outputs(h.bridge, cycle.frames, DbwState(cycle.state), cycle.command)
 
 
 @settings(max_examples=40, deadline=None)
