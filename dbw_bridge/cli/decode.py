@@ -35,6 +35,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--config", required=True, metavar="FILE", help="YAML config")
     parser.add_argument("--dbc", help="DBC file (overrides the config's dbc:)")
     parser.add_argument("--out", default="-", metavar="CSV", help="output CSV (default: standard output)")
+    parser.add_argument("--channel", help="only frames of this channel (e.g. can0)")
     parser.add_argument("--skip-bad-lines", action="store_true", help="skip and count malformed log lines")
     parser.set_defaults(func=_run)
 
@@ -58,7 +59,7 @@ def _run(args: argparse.Namespace) -> int:
         writer.writerow(("timestamp", "message", "role", "value", "e2e"))
         for frame in reader:
             frames += 1
-            if frame.is_error or frame.is_remote:
+            if frame.is_error or frame.is_remote or (args.channel and frame.channel != args.channel):
                 continue
             message = rx.get(frame.arbitration_id)
             if message is None:
