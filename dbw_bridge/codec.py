@@ -86,7 +86,7 @@ class SignalLayout:
     minimum: float | None
     maximum: float | None
     unit: str
-    choices: Mapping[int, str] | None
+    choices: Mapping[int, str] | None = field(hash=False)
 
     @property
     def raw_minimum(self) -> int:

@@ -201,12 +201,14 @@ def test_encode_equals_cantools_awkward(awkward: Pair, data: st.DataObject) -> N
     _encode_property(awkward, data, exact=False)
 
 
+@pytest.mark.shared
 @PROPERTY
 @given(data=st.data())
 def test_decode_equals_cantools_rav4(rav4: Pair, data: st.DataObject) -> None:
     _decode_property(rav4, data)
 
 
+@pytest.mark.shared
 @PROPERTY
 @given(data=st.data())
 def test_encode_equals_cantools_rav4(rav4: Pair, data: st.DataObject) -> None:
@@ -386,6 +388,7 @@ def test_layout_facts(reference: Pair, awkward: Pair) -> None:
     assert dict(direction.choices or {}) == {0: "STANDSTILL", 1: "FORWARD", 2: "REVERSE", 3: "INVALID"}
     assert speed.signal("VEH_SPEED").unit == "km/h" and speed.signal("VEH_SPEED").choices is None
     assert 0x100 in codec and "DBW_STATUS" in codec and 0x999 not in codec
+    assert {speed: 1}[codec.message(0x100)] == 1  # layouts are hashable (choices included)
     odd = awkward[0].message("EXT_ODD")
     assert odd.is_extended_frame and odd.frame_id == 0x1ABCDE12 and odd.length == 5
     fd = awkward[0].message("FD64")
@@ -445,7 +448,8 @@ def test_missing_file_is_a_dbc_error(tmp_path: Path) -> None:
         DbcCodec.from_file(tmp_path / "nope.dbc")
 
 
-def test_overlap_refused_strictly_and_leniently(tmp_path: Path, rav4_dbc: Path) -> None:
+@pytest.mark.shared
+def test_overlap_refused_strictly_and_leniently(rav4_dbc: Path) -> None:
     with pytest.raises(DbcError, match=r"toyota_2017.dbc: .*overlapping in message PCS_HUD"):
         DbcCodec.from_file(rav4_dbc)
     with pytest.raises(DbcError, match=r"PCS_HUD: signals .* overlap.*pass messages="):

@@ -137,6 +137,7 @@ def test_hard_facts_without_spec(db: cantools.database.can.Database) -> None:
         assert (checksum.start, checksum.length, checksum.is_signed) == (56, 8, False)
 
 
+@pytest.mark.shared
 def test_every_spec_message_matches_the_dbc(db: cantools.database.can.Database, spec) -> None:
     messages, e2e = spec
     assert {m.name for m in messages} == {m.name for m in db.messages}
@@ -156,6 +157,7 @@ def test_every_spec_message_matches_the_dbc(db: cantools.database.can.Database, 
             assert (s.minimum, s.maximum) == (0, (1 << length) - 1)
 
 
+@pytest.mark.shared
 def test_every_spec_signal_matches_the_dbc(db: cantools.database.can.Database, spec) -> None:
     messages, _ = spec
     checked = 0
@@ -175,6 +177,7 @@ def test_every_spec_signal_matches_the_dbc(db: cantools.database.can.Database, s
     assert checked == 23
 
 
+@pytest.mark.shared
 def test_spec_parser_reads_values_and_ranges(spec) -> None:
     """Guard the parser itself: a few cells read as the spec writes them."""
     messages, _ = spec
