@@ -216,6 +216,21 @@ def test_encode_equals_cantools_rav4(rav4: Pair, data: st.DataObject) -> None:
     _encode_property(rav4, data, exact=False)
 
 
+@pytest.mark.shared
+def test_real_rav4_frames_decode_like_cantools(rav4: Pair, rav4_log: Path) -> None:
+    """Every frame of the real log whose id the codec knows decodes as cantools decodes it."""
+    codec, db = rav4
+    decoded = 0
+    with rav4_log.open(encoding="ascii") as log:
+        for line in log:
+            frame_id_hex, _, data_hex = line.split()[2].partition("#")
+            frame_id = int(frame_id_hex, 16)
+            if frame_id in codec and len(data_hex) // 2 >= codec.message(frame_id).length:
+                _assert_decode_matches(codec, db, frame_id, bytes.fromhex(data_hex))
+                decoded += 1
+    assert decoded > 10_000
+
+
 def test_every_message_of_each_dbc_is_compiled(reference: Pair, awkward: Pair) -> None:
     for codec, db in (reference, awkward):
         assert [m.name for m in codec.messages] == [m.name for m in db.messages]
