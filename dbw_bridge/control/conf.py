@@ -43,8 +43,9 @@ class LonControllerConf:
     station_pid_conf: PidConf = param(PidConf(kp=0.2, ki=0.0, kd=0.0, integrator_enable=False,
                                                               integrator_saturation_level=0.3),
                                       "[-]", "station PID (in: station error [m], out: speed offset [m/s])")
-    station_error_limit: float = param(2.0, "[m]", "station error clamp, also the leash of the station reference", minimum=0.0)
-    station_reference_leash: bool = param(True, "[-]", "keep the station reference within station_error_limit of the car, as a planner's replan would, so a lag is not paid back later")
+    station_error_limit: float = param(2.0, "[m]", "station error clamp before the station PID", minimum=0.0)
+    station_reference_leash: float = param(0.5, "[m]", "the station reference is kept within this distance of the car, as a planner's replan would, so a lag is not paid back with an overshoot; .inf: Apollo",
+                                           minimum=0.0)
 
     # speed loop and gain scheduling
     low_speed_pid_conf: PidConf = param(PidConf(kp=2.0, ki=0.3, kd=0.0, integrator_saturation_level=0.3),
@@ -99,7 +100,7 @@ class LonControllerConf:
     min_acc: float = param(-5.0, "[m/s^2]", "minimum acceleration command (strongest braking)", maximum=0.0)
     max_jerk: float = param(2.0, "[m/s^3]", "maximum rate of increase of the acceleration command", minimum=1e-3)
     min_jerk: float = param(-5.0, "[m/s^3]", "maximum rate of decrease of the acceleration command (negative)", maximum=-1e-3)
-    enable_pedal_saturation_hold: bool = param(True, "[-]", "hold the PID integrators while the command is clipped by a limit or the table's range, in the direction that would wind up")
+    enable_pedal_saturation_hold: bool = param(True, "[-]", "hold the PID integrators while the command is clipped (acceleration or jerk limit, the table's range, the speed input clamp), in the direction that would wind up")
 
     # faults and vehicle
     safe_brake_pct: float = param(30.0, "[%]", "brake commanded on a non-finite input or an unusable gear", minimum=0.0, maximum=100.0)

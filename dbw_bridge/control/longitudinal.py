@@ -14,7 +14,7 @@ in :class:`~dbw_bridge.control.conf.LonControllerConf`:
   range), in the direction that would wind them up;
 - a standstill brake hold without creeping, a smooth brake release on launch,
   and a hill start that begins from the hill-holding command (no rollback);
-- a station reference kept within ``station_error_limit`` of the car, as a
+- a station reference kept within ``station_reference_leash`` of the car, as a
   planner's replan would, so a lag is not paid back with an overshoot later.
 
 The core is pure: no clock, no I/O. Time advances only through ``dt``.
@@ -268,8 +268,8 @@ class LonController:
             v0 = self._previous_target_speed
             advance = v0 * dt + 0.5 * self._previous_target_accel * dt * dt
             station_reference = self._station_reference + (advance if advance > 0.0 else 0.0)
-        if conf.station_reference_leash:
-            leash = conf.station_error_limit
+        leash = conf.station_reference_leash
+        if leash != math.inf:
             if station_reference > station + leash:
                 station_reference = station + leash
             elif station_reference < station - leash:
@@ -321,8 +321,16 @@ class LonController:
         speed_offset = station_pid.control(station_input, dt)
         limit = conf.speed_controller_input_limit
         speed_input = speed_offset + (preview_speed_error if conf.enable_speed_station_preview else speed_error)
-        speed_input = -limit if speed_input < -limit else (limit if speed_input > limit else speed_input)
-        hold = saturation * speed_input > 0.0
+        if speed_input > limit:
+            speed_input = limit
+            clipped = 1
+        elif speed_input < -limit:
+            speed_input = -limit
+            clipped = -1
+        else:
+            clipped = saturation
+        # a clamped input is a saturation too: integrating it only winds up the ramp
+        hold = conf.enable_pedal_saturation_hold and clipped * speed_input > 0.0
         speed_pid.integrator_hold = hold
         closeloop = speed_pid.control(speed_input, dt)
         if gear == Gear.NEUTRAL:

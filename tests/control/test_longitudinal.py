@@ -68,7 +68,7 @@ def test_gain_scheduling() -> None:
 
 
 def test_speed_input_and_station_error_are_clamped() -> None:
-    ctl = controller(station_reference_leash=False)
+    ctl = controller(station_reference_leash=math.inf)
     cmd = ctl.compute(LonState(0.5), LonTarget(10.0), DT)
     assert cmd.debug.speed_controller_input_limited == pytest.approx(1.5)
     for _ in range(100):
@@ -77,11 +77,11 @@ def test_speed_input_and_station_error_are_clamped() -> None:
     assert cmd.debug.station_error_limited == pytest.approx(2.0)
 
 
-def test_station_reference_leash_keeps_the_error_within_the_limit() -> None:
+def test_station_reference_leash_keeps_the_error_within_the_leash() -> None:
     ctl = controller()
     for _ in range(100):
         cmd = ctl.compute(LonState(0.5), LonTarget(10.0), DT)
-    assert cmd.debug.station_error == pytest.approx(2.0)
+    assert cmd.debug.station_error == pytest.approx(0.5)
 
 
 def test_extrapolated_preview() -> None:
