@@ -22,7 +22,6 @@ class SafetyConf:
     max_speed_jump_accel: float = param(
         15.0, "[m/s^2]", "speed change between two reports faster than this is implausible"
     )
-    standstill_speed: float = param(0.1, "[m/s]", "below this speed the car counts as stopped")
     direction_check: bool = param(True, "", "reject a reported DIRECTION inconsistent with the gear")
     # end-to-end
     e2e_error_limit: int = param(3, "[frames]", "consecutive rejected frames of one input message before SAFE_STOP")
@@ -33,7 +32,7 @@ class SafetyConf:
     max_throttle_pct: float = param(80.0, "[%]", "throttle command ceiling")
     max_brake_pct: float = param(100.0, "[%]", "brake command ceiling")
     throttle_rate_limit: float = param(200.0, "[%/s]", "throttle rise rate limit (falls are immediate)")
-    brake_rate_limit: float = param(400.0, "[%/s]", "brake change rate limit (both directions)")
+    brake_rate_limit: float = param(400.0, "[%/s]", "brake change rate limit while ENGAGED (both directions)")
     # engagement
     target_timeout_periods: float = param(5.0, "[periods]", "target timeout in periods of its message")
     input_timeout_periods: float = param(5.0, "[periods]", "default input timeout in periods of its message")
@@ -61,5 +60,7 @@ class SafetyConf:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.e2e_error_limit < 1:
             raise ValueError(f"e2e_error_limit must be >= 1, got {self.e2e_error_limit}")
-        if self.standstill_speed < 0.0:
-            raise ValueError(f"standstill_speed must be >= 0, got {self.standstill_speed}")
+        if self.safe_stop_brake_pct > self.max_brake_pct:
+            raise ValueError(
+                f"safe_stop_brake_pct ({self.safe_stop_brake_pct}) must not exceed max_brake_pct ({self.max_brake_pct})"
+            )
