@@ -33,6 +33,8 @@ EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_NO_BUS = 3
 
+_DEFAULTS = DaemonOptions()
+
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -50,9 +52,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--fd", action=argparse.BooleanOptionalAction, default=None, help="CAN FD (default: the config's)")
     parser.add_argument("--listen-only", action="store_true", help="decode and report only, never transmit")
     parser.add_argument("--no-retry", action="store_true", help="exit 3 if the bus cannot be opened at start")
-    parser.add_argument("--queue-size", type=int, default=DaemonOptions.queue_size, metavar="N",
+    parser.add_argument("--queue-size", type=int, default=_DEFAULTS.queue_size, metavar="N",
                         help="receive queue bound in frames; overflow is counted and logged (default: %(default)s)")
-    parser.add_argument("--stats-interval", type=float, default=DaemonOptions.stats_interval, metavar="S",
+    parser.add_argument("--stats-interval", type=float, default=_DEFAULTS.stats_interval, metavar="S",
                         help="log a statistics line every S seconds, 0 never (default: %(default)s)")
     parser.add_argument("--status", choices=("auto", "always", "never"), default="auto",
                         help="live status line on stderr: auto = only on a terminal (default: %(default)s)")

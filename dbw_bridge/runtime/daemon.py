@@ -121,6 +121,8 @@ class Daemon:
         self._bus_events: deque[tuple[str, float]] = deque()
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
+        self._runner: threading.Thread | None = None
+        self._done = threading.Event()
         self._fatal: BaseException | None = None
         self._shutdown_lock = threading.Lock()
         self._is_shutdown = False
@@ -161,13 +163,17 @@ class Daemon:
         """
         if self._is_shutdown:
             raise RuntimeError("this daemon was shut down; make a new one")
+        self._runner = threading.current_thread()
         try:
             self._open_first()
             self._thread = threading.Thread(target=self._rx_main, name="dbw-rx", daemon=True)
             self._thread.start()
             self._control_loop(stop)
         finally:
-            self.shutdown()
+            try:
+                self.shutdown()
+            finally:
+                self._done.set()
         if self._fatal is not None:
             raise self._fatal
 
@@ -175,7 +181,15 @@ class Daemon:
         """Stop receiving, send the final frames (ENABLE = 0, DBW_STATE OFF) and close the bus.
 
         Safe to call more than once and from any thread; only the first call acts.
+        Called from another thread while :meth:`run` is active, it stops the
+        loop and waits for ``run`` to shut down itself (the bridge is only
+        ever touched by the control thread).
         """
+        runner = self._runner
+        if runner is not None and runner is not threading.current_thread() and not self._done.is_set():
+            self._stopping.set()
+            self._done.wait(timeout=5.0)
+            return
         with self._shutdown_lock:
             if self._is_shutdown:
                 return
@@ -184,6 +198,7 @@ class Daemon:
         thread = self._thread
         if thread is not None and thread is not threading.current_thread():
             thread.join(timeout=max(1.0, 4 * self.options.rx_timeout))
+        self._log_events()  # the last cycles' events, before the final frames change the state
         now = self.clock.monotonic()
         frames = shutdown_frames(self.bridge, now)
         with self._bus_lock:
@@ -407,9 +422,7 @@ class Daemon:
 
     def _report(self, now: float) -> None:
         """Log the bridge's events, warn about drops, refresh the status line."""
-        for event in self.bridge.drain_events():
-            level = {"transition": logging.INFO, "fault": logging.WARNING}.get(event.kind, logging.ERROR)
-            self._log(level, "%s", event.detail, extra={"event": event.kind, "event_time": event.time})
+        self._log_events()
         dropped = self.stats.rx_dropped
         if dropped > self._reported_drops and self._limit_drop.allow(now) is not None:
             self._log(logging.WARNING, "receive queue full: %d frame(s) dropped (%d in total)",
@@ -424,6 +437,11 @@ class Daemon:
             self._stopping.set()
         if self._status is not None and self._status.enabled:
             self._status.update(self.status_text())
+
+    def _log_events(self) -> None:
+        for event in self.bridge.drain_events():
+            level = {"transition": logging.INFO, "fault": logging.WARNING}.get(event.kind, logging.ERROR)
+            self._log(level, "%s", event.detail, extra={"event": event.kind, "event_time": event.time})
 
     def status_text(self) -> str:
         """The live status line's text (also handy in tests and logs)."""

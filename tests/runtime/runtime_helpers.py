@@ -1,0 +1,51 @@
+"""Helpers shared by the daemon tests (fixtures are in conftest.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from dbw_bridge.runtime import Daemon, DaemonOptions
+from dbw_bridge.runtime.scripted import ScriptedVehicle
+
+#: Short reopen delays so that a recovery fits in a short test.
+FAST = DaemonOptions(backoff_initial=0.05, backoff_max=0.2, stats_interval=0.0)
+
+
+@dataclasses.dataclass
+class Running:
+    """A daemon running in a thread; ``stop()`` ends it and re-raises what ``run`` raised."""
+
+    daemon: Daemon
+    stop_event: threading.Event
+    thread: threading.Thread
+    error: list[BaseException]
+
+    def stop(self) -> None:
+        self.stop_event.set()
+        self.thread.join(5.0)
+        assert not self.thread.is_alive(), "the daemon did not stop"
+        if self.error:
+            raise self.error[0]
+
+
+def wait_until(predicate: Callable[[], Any], timeout: float = 1.0, step: float = 0.005) -> bool:
+    """Poll ``predicate`` until true or ``timeout`` [s]; return whether it became true."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(step)
+    return bool(predicate())
+
+
+
+def engage(vehicle: ScriptedVehicle, timeout: float = 1.0) -> None:
+    """Drive the scripted planner through READY -> ENGAGED (engage edge) and check it worked."""
+    vehicle.inputs.target_speed = 5.0
+    assert vehicle.wait_for("DBW_STATUS", lambda v: v["DBW_STATE"] == 1, timeout), "never READY"
+    vehicle.inputs.engage_request = True
+    assert vehicle.wait_for("DBW_STATUS", lambda v: v["DBW_STATE"] == 2, timeout), "never ENGAGED"
