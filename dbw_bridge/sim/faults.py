@@ -17,14 +17,17 @@ that sums them.
 
 from __future__ import annotations
 
+import functools
 import math
 import random
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from array import array
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import can
+import numpy as np
 
 from dbw_bridge.e2e import E2EScheme, make_scheme
 
@@ -40,6 +43,7 @@ __all__ = [
     "bus_load",
     "crc15",
     "frame_bits",
+    "frame_bits_array",
     "stuff_bit_count",
 ]
 
@@ -347,19 +351,7 @@ def frame_bits(arbitration_id: int, data: bytes | bytearray = b"", is_extended_i
         raise ValueError(f"classic CAN carries at most 8 data bytes, got {n}")
     if dlc is None:
         dlc = n
-    if is_extended_id:
-        if not 0 <= arbitration_id < 1 << 29:
-            raise ValueError(f"extended ID 0x{arbitration_id:X} does not fit 29 bits")
-        base, ext = arbitration_id >> 18, arbitration_id & 0x3FFFF
-        # SOF, ID-A(11), SRR=1, IDE=1, ID-B(18), RTR, r1=0, r0=0, DLC(4)
-        header = (((((base << 2) | 0b11) << 18 | ext) << 1 | int(is_remote_frame)) << 2) << 4 | dlc
-        header_bits = 1 + 11 + 2 + 18 + 1 + 2 + 4
-    else:
-        if not 0 <= arbitration_id < 1 << 11:
-            raise ValueError(f"standard ID 0x{arbitration_id:X} does not fit 11 bits")
-        # SOF=0, ID(11), RTR, IDE=0, r0=0, DLC(4)
-        header = ((arbitration_id << 1 | int(is_remote_frame)) << 2) << 4 | dlc
-        header_bits = 1 + 11 + 1 + 2 + 4
+    header, header_bits = _header(arbitration_id, dlc, is_extended_id, is_remote_frame)
     if is_remote_frame:
         n = 0
     value = header
@@ -391,33 +383,149 @@ def bus_load(total_bits: int, duration_s: float, bitrate: int = 500_000) -> BusL
     return BusLoad(bps, bps / bitrate)
 
 
-@dataclass
+# -- vectorised frame sizes --------------------------------------------------------
+#
+# The stuffing state machine, tabulated per chunk of bits: a state is
+# (value of the current run, its length 0..4) encoded as value * 5 + length
+# (length 5 never persists: a stuff bit is inserted and starts a new run).
+# Start of frame: the idle bus is recessive, state (1, 0).
+
+_STATE_IDLE = 5
+
+
+def _stuff_step(state: int, bits: int, width: int) -> tuple[int, int]:
+    value, run = divmod(state, 5)
+    count = 0
+    for pos in range(width - 1, -1, -1):
+        bit = (bits >> pos) & 1
+        if bit == value:
+            run += 1
+        else:
+            value, run = bit, 1
+        if run == 5:
+            count += 1
+            value, run = 1 - value, 1
+    return value * 5 + run, count
+
+
+@functools.cache
+def _stuff_tables(width: int) -> tuple[np.ndarray, np.ndarray]:
+    size = 1 << width
+    states = np.zeros(10 * size, dtype=np.int64)
+    counts = np.zeros(10 * size, dtype=np.int64)
+    for state in range(10):
+        for bits in range(size):
+            states[state * size + bits], counts[state * size + bits] = _stuff_step(state, bits, width)
+    return states, counts
+
+
+def _header(arbitration_id: int, dlc: int, is_extended_id: bool, is_remote_frame: bool) -> tuple[int, int]:
+    """(value, bit count) of SOF through DLC."""
+    if is_extended_id:
+        if not 0 <= arbitration_id < 1 << 29:
+            raise ValueError(f"extended ID 0x{arbitration_id:X} does not fit 29 bits")
+        base, ext = arbitration_id >> 18, arbitration_id & 0x3FFFF
+        # SOF, ID-A(11), SRR=1, IDE=1, ID-B(18), RTR, r1=0, r0=0, DLC(4)
+        value = (((((base << 2) | 0b11) << 18 | ext) << 1 | int(is_remote_frame)) << 2) << 4 | dlc
+        return value, 1 + 11 + 2 + 18 + 1 + 2 + 4
+    if not 0 <= arbitration_id < 1 << 11:
+        raise ValueError(f"standard ID 0x{arbitration_id:X} does not fit 11 bits")
+    # SOF=0, ID(11), RTR, IDE=0, r0=0, DLC(4)
+    return ((arbitration_id << 1 | int(is_remote_frame)) << 2) << 4 | dlc, 1 + 11 + 1 + 2 + 4
+
+
+def frame_bits_array(arbitration_ids: np.ndarray, data: np.ndarray, is_extended_id: bool = False,
+                     is_remote_frame: bool = False, dlc: int | None = None) -> np.ndarray:
+    """:func:`frame_bits` for many frames of one kind at once (same result, vectorised).
+
+    :param arbitration_ids: shape (N,).
+    :param data: uint8 payloads, shape (N, n) with n <= 8 (n = 0 for remote frames).
+    :param dlc: the DLC field (default: ``n``).
+    """
+    ids = np.asarray(arbitration_ids, dtype=np.int64)
+    data = np.asarray(data, dtype=np.uint8)
+    if data.ndim != 2:
+        data = data.reshape(len(ids), -1) if data.size else np.zeros((len(ids), 0), dtype=np.uint8)
+    n = 0 if is_remote_frame else data.shape[1]
+    if n > 8:
+        raise ValueError(f"classic CAN carries at most 8 data bytes, got {n}")
+    if dlc is None:
+        dlc = data.shape[1]
+    unique, inverse = np.unique(ids, return_inverse=True)
+    head_crc = np.empty(len(unique), dtype=np.int64)
+    head_state = np.empty(len(unique), dtype=np.int64)
+    head_count = np.empty(len(unique), dtype=np.int64)
+    header_bits = 0
+    for k, frame_id in enumerate(unique.tolist()):
+        value, header_bits = _header(frame_id, dlc, is_extended_id, is_remote_frame)
+        head_crc[k] = crc15(value, header_bits)
+        head_state[k], head_count[k] = _stuff_step(_STATE_IDLE, value, header_bits)
+    crc = head_crc[inverse]
+    state = head_state[inverse]
+    count = head_count[inverse].copy()
+    s8, c8 = _stuff_tables(8)
+    s7, c7 = _stuff_tables(7)
+    table = np.asarray(_CRC15_TABLE, dtype=np.int64)
+    for j in range(n):
+        byte = data[:, j].astype(np.int64)
+        crc = ((crc << 8) & 0x7FFF) ^ table[((crc >> 7) ^ byte) & 0xFF]
+        idx = state * 256 + byte
+        count += c8[idx]
+        state = s8[idx]
+    idx = state * 128 + (crc >> 8)
+    count += c7[idx]
+    state = s7[idx]
+    idx = state * 256 + (crc & 0xFF)
+    count += c8[idx]
+    return count + (header_bits + 8 * n + 15 + _FIXED_TAIL_BITS)
+
+
 class BusLoadMeter:
     """Network tap summing the on-wire bits of every delivered frame.
 
-    Frame sizes are cached by content, since periodic frames repeat.
+    Recording a frame only appends its ID and payload; the bit counts are
+    computed vectorised (:func:`frame_bits_array`) when asked for.
+
+    :param bitrate: bus bitrate [bit/s].
     """
 
-    bitrate: int = 500_000
-    total_bits: int = 0
-    frames: int = 0
-    first_time: float | None = None
-    last_time: float = 0.0
-    _cache: dict = field(default_factory=dict, repr=False)
+    def __init__(self, bitrate: int = 500_000) -> None:
+        self.bitrate = bitrate
+        self.frames = 0
+        self._groups: dict[tuple[bool, bool, int], tuple[array, bytearray]] = {}
+        self._counted = 0
+        self._bits = 0
+        self._done: dict[tuple[bool, bool, int], int] = {}
 
     def __call__(self, sender: str, msg: can.Message, now: float) -> None:
-        key = (msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, bytes(msg.data))
-        bits = self._cache.get(key)
-        if bits is None:
-            if len(self._cache) > 100_000:
-                self._cache.clear()
-            bits = self._cache[key] = frame_bits(msg.arbitration_id, msg.data, msg.is_extended_id,
-                                                 msg.is_remote_frame, msg.dlc)
-        self.total_bits += bits
+        key = (msg.is_extended_id, msg.is_remote_frame, msg.dlc)
+        group = self._groups.get(key)
+        if group is None:
+            group = self._groups[key] = (array("I"), bytearray())
+        group[0].append(msg.arbitration_id)
+        if not msg.is_remote_frame:
+            group[1].extend(msg.data)
         self.frames += 1
-        if self.first_time is None:
-            self.first_time = now
-        self.last_time = now
+
+    @property
+    def total_bits(self) -> int:
+        """On-wire bits of every frame recorded so far."""
+        if self._counted != self.frames:
+            for key, (ids, payload) in self._groups.items():
+                ext, remote, dlc = key
+                start = self._done.get(key, 0)
+                if start == len(ids):
+                    continue
+                width = 0 if remote else len(payload) // len(ids)
+                if width:
+                    data = np.frombuffer(bytes(payload[start * width:]), dtype=np.uint8).reshape(-1, width)
+                else:
+                    data = np.zeros((len(ids) - start, 0), dtype=np.uint8)
+                bits = frame_bits_array(np.frombuffer(ids, dtype=np.uint32)[start:], data, ext, remote, dlc)
+                self._bits += int(bits.sum())
+                self._done[key] = len(ids)
+            self._counted = self.frames
+        return self._bits
 
     def load(self, duration_s: float) -> BusLoad:
         """Average load over ``duration_s`` [s] (normally the run's length)."""
