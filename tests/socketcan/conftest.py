@@ -9,7 +9,10 @@ runs, so the normal ``tools/test`` run stays fast and clean.
 To add tests: put a ``test_*.py`` file here with
 ``pytestmark = pytest.mark.socketcan`` and use the fixtures below.
 Subprocesses (``cansend``, ``candump``, ``dbw-bridge``) find their programs on
-PATH: inside the VM the checkout's .venv comes first.
+PATH: inside the VM the checkout's .venv comes first. Start long-running ones
+(``dbw-bridge run``, ``dbw-bridge sim``) with the ``spawn`` fixture, which
+stops them after the test. ``DBW_SOCKETCAN_OUT`` names the VM's writable
+results directory (out/socketcan-vm on the host) for artifacts worth keeping.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import pytest
 
@@ -71,6 +75,38 @@ def open_bus(vcan: str) -> Iterator:
     yield _open
     for bus in buses:
         bus.shutdown()
+
+
+@pytest.fixture
+def spawn(tmp_path) -> Iterator[Callable[..., subprocess.Popen]]:
+    """``spawn(*argv, **popen_kwargs)``: start a background process, its stdout
+    and stderr going to ``tmp_path/<name>-<n>.log`` unless redirected; each one
+    still running after the test gets SIGTERM, then SIGKILL after 10 s."""
+    procs: list[subprocess.Popen] = []
+    logs = []
+
+    def _spawn(*argv: str, **kwargs) -> subprocess.Popen:
+        if "stdout" not in kwargs:
+            log = open(tmp_path / f"{Path(argv[0]).name}-{len(procs)}.log", "wb")
+            logs.append(log)
+            kwargs["stdout"] = log
+            kwargs.setdefault("stderr", subprocess.STDOUT)
+        proc = subprocess.Popen(list(argv), **kwargs)
+        procs.append(proc)
+        return proc
+
+    yield _spawn
+    for proc in procs:
+        if proc.poll() is None:
+            proc.terminate()
+    for proc in procs:
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    for log in logs:
+        log.close()
 
 
 def _program(name: str) -> str:

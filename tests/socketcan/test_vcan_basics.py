@@ -144,6 +144,19 @@ def test_candump_records_frames_from_python_with_kernel_timestamps(
         assert abs(stamp - msg.timestamp) < 0.0005, (stamp, msg.timestamp)
 
 
+def test_a_spawned_candump_exits_after_its_frame(open_bus, spawn, vcan: str) -> None:
+    """The pattern for background processes: keep sending until they react."""
+    proc = spawn("candump", "-L", "-n", "1", f"{vcan},321:7FF", stdout=subprocess.PIPE, text=True)
+    tx = open_bus()
+    deadline = time.monotonic() + 10
+    while proc.poll() is None and time.monotonic() < deadline:
+        tx.send(can.Message(arbitration_id=0x321, is_extended_id=False, data=b"\x42"))
+        time.sleep(0.05)
+    out, _ = proc.communicate(timeout=5)
+    assert proc.returncode == 0
+    assert out.strip().endswith(f"{vcan} 321#42")
+
+
 def test_dbw_bridge_cli_runs_from_the_checkouts_venv() -> None:
     """Daemon tests will start `dbw-bridge run` / `dbw-bridge sim` as subprocesses."""
     exe = shutil.which("dbw-bridge")
