@@ -179,6 +179,6 @@ class Envelope:
             throttle = 0.0
         self._throttle = throttle
         self._brake = brake
-        if not accel_cmd == accel_cmd:
+        if not -1e6 < accel_cmd < 1e6:  # NaN or infinite: report no request
             accel_cmd = 0.0
         return PedalCommand(throttle, brake, True, accel_cmd)

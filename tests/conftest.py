@@ -6,16 +6,8 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parent.parent
-REFERENCE_DBC = REPO / "dbc" / "dbw_reference.dbc"
-REFERENCE_CONFIG = REPO / "configs" / "reference.yaml"
-SHARED = REPO.parent / "shared"
-SHARED_DATA = SHARED / "data"
-RAV4_DIR = SHARED_DATA / "real" / "toyota_rav4_comma2k19"
-RAV4_DBC = RAV4_DIR / "toyota_2017.dbc"
-RAV4_LOG = RAV4_DIR / "rav4_2018-08-02_segment40.log"
-CYCLES_DIR = SHARED_DATA / "cycles"
-SPEC = SHARED / "spec" / "reference-vehicle-can.md"
+from paths import CYCLES_DIR, RAV4_DBC, RAV4_LOG, SPEC  # noqa: F401  (re-exported)
+from paths import REFERENCE_CONFIG, REFERENCE_DBC, REPO, SHARED, SHARED_DATA, RAV4_DIR  # noqa: F401
 
 
 def _need(path: Path) -> Path:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import can
 import cantools
 
-from conftest import REFERENCE_CONFIG, REFERENCE_DBC
+from paths import REFERENCE_CONFIG, REFERENCE_DBC
 
 DB = cantools.database.load_file(str(REFERENCE_DBC))
 

@@ -7,7 +7,7 @@ import io
 
 import pytest
 
-from conftest import REFERENCE_CONFIG, REPO
+from paths import REFERENCE_CONFIG, REPO
 from reference_car import Harness, load_reference_config
 
 from dbw_bridge.bridge import Bridge

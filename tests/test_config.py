@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import REFERENCE_CONFIG, REPO
+from paths import REFERENCE_CONFIG, REPO
 
 from dbw_bridge.cli import main
 from dbw_bridge.config import load_config

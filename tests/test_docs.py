@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from conftest import REPO
+from paths import REPO
 
 from dbw_bridge.docgen import BLOCKS, current_block
 from dbw_bridge.safety import Conditions, DbwState, Fault, next_state
