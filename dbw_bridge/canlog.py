@@ -24,7 +24,8 @@ number of hex digits, or anything after the frame all raise
 expected.
 
 A remote frame carries no payload; its :attr:`Frame.data` is ``bytes(n)``
-(zeros) so that ``len(data)`` is the requested length (DLC).
+(zeros) so that ``len(data)`` is the requested length (DLC). The timestamp in
+the parentheses may be any finite number; candump writes ``%010lu.%06lu``.
 """
 
 from __future__ import annotations
@@ -36,7 +37,9 @@ import heapq
 import io
 import logging
 import os
+import struct
 import tempfile
+import zlib
 from collections.abc import Collection, Iterable, Iterator
 from operator import attrgetter
 from pathlib import Path
@@ -132,6 +135,8 @@ RawFrame = tuple[float, str, int, bytes]
 
 class LogSource(Protocol):
     """What :func:`open_log` returns: an iterable of frames and a context manager."""
+
+    bad_lines: int
 
     def __iter__(self) -> Iterator[Frame]: ...
     def __enter__(self) -> LogSource: ...
@@ -311,8 +316,10 @@ class CandumpReader:
         return channel
 
     def _finish(self) -> None:
+        """End of the file: log the total of skipped lines and close (like python-can's readers)."""
         if self.bad_lines:
             log.warning("%s: skipped %d bad line(s) in total", self.path, self.bad_lines)
+        self.close()
 
     def _learn_id(self, key: bytes) -> int | None:
         """Validate an id key (``123#`` or ``12345678#``) once and cache it.
@@ -391,6 +398,7 @@ class CandumpReader:
         :raises ValueError: an id in ``ids`` that does not fit 11 (or, with the flag, 29) bits.
         """
         wanted: set[bytes] | None = None
+        any_ext = False
         if ids is not None:
             wanted = set()
             for can_id in ids:
@@ -398,6 +406,7 @@ class CandumpReader:
                     if not 0 <= can_id & ~CAN_EFF_FLAG <= _CAN_ERR_MASK:
                         raise ValueError(f"extended id 0x{can_id:X} does not fit 29 bits")
                     text = f"{can_id & _CAN_ERR_MASK:08X}#"
+                    any_ext = True
                 else:
                     if not 0 <= can_id <= 0x7FF:
                         raise ValueError(f"standard id 0x{can_id:X} is not in 0..0x7FF; "
@@ -410,7 +419,8 @@ class CandumpReader:
         for number, line in enumerate(self._lines(), 1):
             try:
                 ts, ch, token = line.split()
-                if wanted is not None and token[:4] not in wanted and token[:9] not in wanted:
+                if wanted is not None and token[:4] not in wanted and (
+                        not any_ext or token[:9] not in wanted):
                     continue
                 if ts[0] == 40 and ts[-1] == 41:
                     timestamp = float(ts[1:-1])
@@ -593,7 +603,8 @@ class PythonCanLogReader:
             for msg in self._reader:
                 yield from_message(msg)
                 count += 1
-        except (ValueError, IndexError, KeyError, TypeError, OSError, EOFError) as error:
+        except (ValueError, IndexError, KeyError, TypeError, OSError, EOFError, struct.error,
+                zlib.error) as error:
             raise LogFormatError(str(self.path), 0, f"{type(self._reader).__name__} failed after "
                                  f"{count} frames: {error}") from error
 

@@ -3,6 +3,9 @@
 Runs on the real RAV4 log from ../shared when present, else on a generated log
 of similar shape (about 135,000 frames, 8-byte payloads, ~80 ids) in a temp dir.
 Each reader runs ``--repeat`` times, interleaved, and the median is reported.
+Times are CPU time of this process (``time.process_time``) by default, which
+other load on the machine disturbs far less than wall-clock time; ``--wall``
+reports wall-clock time instead.
 """
 
 from __future__ import annotations
@@ -49,17 +52,24 @@ def _count(iterable) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("log", nargs="?", type=Path, help="candump -L log (default: RAV4 log or generated)")
+    parser.add_argument("--generated", action="store_true",
+                        help="use a generated log even when the RAV4 log is present")
     parser.add_argument("--repeat", type=int, default=5, help="runs per reader; the median is reported")
     parser.add_argument("--used-fraction", type=float, default=0.2,
                         help="share of frames whose ids iter_raw(ids=...) keeps [0..1]")
+    parser.add_argument("--wall", action="store_true", help="measure wall-clock instead of CPU time")
     args = parser.parse_args(argv)
+    clock = time.perf_counter if args.wall else time.process_time
 
     with tempfile.TemporaryDirectory() as tmp:
-        path = args.log or (RAV4_LOG if RAV4_LOG.exists() else generate_log(Path(tmp) / "generated.log"))
+        if args.log:
+            path = args.log
+        elif RAV4_LOG.exists() and not args.generated:
+            path = RAV4_LOG
+        else:
+            path = generate_log(Path(tmp) / "generated.log")
         print(f"log: {path}")
-        with CandumpReader(path) as reader:
-            counts = Counter(reader.iter_raw())  # noqa: F841 (warm the page cache)
-        with CandumpReader(path) as reader:
+        with CandumpReader(path) as reader:  # also warms the page cache
             per_id = Counter(can_id for _, _, can_id, _ in reader.iter_raw())
         total = sum(per_id.values())
         # The rarest ids first until about used_fraction of the frames are covered.
@@ -96,16 +106,19 @@ def main(argv: list[str] | None = None) -> int:
         }
         for _ in range(args.repeat):
             for fn, times in runs.values():
-                start = time.perf_counter()
+                start = clock()
                 n = fn()
-                times.append(time.perf_counter() - start)
+                times.append(clock() - start)
                 if n != total:
                     raise SystemExit(f"frame count mismatch: {n} != {total}")
         base = statistics.median(runs["can.CanutilsLogReader (can.Message)"][1])
-        print(f"{total:,} frames, median of {args.repeat} runs")
+        base_best = min(runs["can.CanutilsLogReader (can.Message)"][1])
+        what = "wall-clock" if args.wall else "CPU"
+        print(f"{total:,} frames; {what} time, median of {args.repeat} runs (best run in brackets)")
         for name, (_, times) in runs.items():
-            median = statistics.median(times)
-            print(f"  {name:<58} {total / median:>12,.0f} frames/s  {base / median:5.2f}x")
+            median, best = statistics.median(times), min(times)
+            print(f"  {name:<58} {total / median:>11,.0f} frames/s {base / median:6.2f}x"
+                  f"  [{total / best:>11,.0f} {base_best / best:6.2f}x]")
     return 0
 
 
