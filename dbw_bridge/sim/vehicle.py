@@ -129,12 +129,13 @@ class _Pedal:
         self.time = now
 
     def command(self, now: float, timeout: float) -> float:
-        """The commanded % if enabled and fresh, else 0 (resetting the counter check after a timeout)."""
-        if now - self.time > timeout:
-            if self.time != -math.inf:
-                self.receiver.reset()
-                self.time = -math.inf
-                self.enabled = False
+        """The commanded % if enabled and fresh, else 0.
+
+        The counter check is not reset after a timeout: a sender whose counter
+        froze stays rejected, and one that restarts resynchronises by itself
+        (the receiver adopts a jumped counter, so its next frame is good).
+        """
+        if now - self.time > timeout + 1e-9:
             return 0.0
         return self.value if self.enabled else 0.0
 
