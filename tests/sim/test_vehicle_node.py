@@ -14,7 +14,7 @@ from dbw_bridge.sim.profile import SpeedProfile
 from dbw_bridge.sim.vehicle import DriverEvent, SimVehicle
 from dbw_bridge.sim.vehicle_model import Gear
 
-from conftest import REFERENCE_DBC
+from paths import REFERENCE_DBC
 
 CODEC = DbcCodec.from_file(REFERENCE_DBC)
 SCHEME = make_scheme("crc8_j1850", 8)
