@@ -1,0 +1,158 @@
+"""``dbw-bridge replay LOG... --config FILE [--out DIR]``: logs through the bridge, in log time.
+
+Offline (the default) it writes ``DIR/commands.log``, ``DIR/signals.csv``,
+``DIR/summary.json`` and, with ``--report``, ``DIR/report.png`` (see
+:mod:`dbw_bridge.replay` and docs/replay.md). With ``--to-bus`` it plays one
+log onto a python-can bus in real time, like can-utils' canplayer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+
+from dbw_bridge.canlog import CAN_EFF_FLAG, merge_logs
+from dbw_bridge.cli import EXIT_INTERRUPTED, EXIT_OK
+from dbw_bridge.config import load_config
+from dbw_bridge.errors import BusError, ConfigError
+from dbw_bridge.replay import ReplayOptions, SystemClock, play_to_bus, replay
+
+log = logging.getLogger(__name__)
+
+
+def _ids(text: str) -> set[int]:
+    """``100,1A0,18FF0010x``: hex ids; an ``x`` suffix (or 8 digits) marks a 29-bit id."""
+    result = set()
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        extended = item.endswith(("x", "X")) or len(item.removeprefix("0x")) == 8
+        value = int(item.rstrip("xX") if not item.startswith("0x") else item[2:].rstrip("xX"), 16)
+        result.add(value | CAN_EFF_FLAG if extended else value)
+    return result
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "replay",
+        help="replay CAN logs through the bridge in log time (or onto a bus)",
+        description="Replay LOG... (candump -L, asc, blf, trc, csv, ...) through the bridge of --config "
+                    "in log time and write commands.log, signals.csv and summary.json into --out; "
+                    "or, with --to-bus, play one log onto a CAN bus in real time.",
+    )
+    parser.add_argument("logs", nargs="+", metavar="LOG", help="CAN log files (merged in time order)")
+    parser.add_argument("--config", metavar="FILE", help="YAML config (not needed with --to-bus)")
+    parser.add_argument("--dbc", help="DBC file (overrides the config's dbc:)")
+    parser.add_argument("--out", default="replay-out", metavar="DIR", help="output directory (default: %(default)s)")
+    parser.add_argument("--log-channel", action="append", metavar="CH",
+                        help="replay only frames of this log channel (repeatable)")
+    parser.add_argument("--start", type=float, metavar="T", help="first log time to replay [s]")
+    parser.add_argument("--end", type=float, metavar="T", help="last log time to replay [s] (inclusive)")
+    parser.add_argument("--decode-only", action="store_true",
+                        help="decode the configured inputs only: one signals.csv row per frame")
+    parser.add_argument("--compare", action="store_true",
+                        help="compare the log's command frames with what the bridge computes now")
+    parser.add_argument("--tolerance", type=float, default=1e-9,
+                        help="--compare: a difference above this is a divergence (default: %(default)s)")
+    parser.add_argument("--skip-bad-lines", action="store_true", help="skip and count malformed log lines")
+    parser.add_argument("--count-all-ids", action="store_true",
+                        help="read and count every id (slower; default: only the configured ids)")
+    parser.add_argument("--report", action="store_true", help="also write report.png (needs matplotlib)")
+    parser.add_argument("--tx-channel", help="channel written in commands.log (default: the log's first)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+    bus = parser.add_argument_group("onto a bus")
+    bus.add_argument("--to-bus", action="store_true", help="play the log onto a bus in real time")
+    bus.add_argument("--interface", default="socketcan", help="python-can interface (default: %(default)s)")
+    bus.add_argument("--channel", help="bus channel, e.g. vcan0")
+    bus.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default: %(default)s)")
+    bus.add_argument("--only-ids", type=_ids, metavar="IDS", help="send only these hex ids (comma-separated)")
+    bus.add_argument("--exclude-ids", type=_ids, metavar="IDS", help="never send these hex ids")
+    parser.set_defaults(func=_run)
+
+
+class _Progress:
+    """A one-line progress display on stderr: frames, log time, frames/s (wall clock, display only)."""
+
+    def __init__(self, stream=sys.stderr) -> None:
+        self.stream = stream
+        self.started = time.monotonic()
+        self.shown = False
+
+    def __call__(self, frames: int, log_time: float) -> None:
+        elapsed = max(time.monotonic() - self.started, 1e-9)
+        self.stream.write(f"\r{frames:>12,} frames  log t={log_time:.3f}  {frames / elapsed:>10,.0f} frames/s")
+        self.stream.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown:
+            self.stream.write("\n")
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.to_bus:
+        return _run_to_bus(args)
+    if not args.config:
+        raise ConfigError("replay: --config FILE is required (except with --to-bus)")
+    config = load_config(args.config, dbc=args.dbc)
+    options = ReplayOptions(
+        channels=frozenset(args.log_channel) if args.log_channel else None,
+        start=args.start,
+        end=args.end,
+        decode_only=args.decode_only,
+        compare=args.compare,
+        tolerance=args.tolerance,
+        skip_bad_lines=args.skip_bad_lines,
+        count_all_ids=args.count_all_ids,
+        report=args.report,
+        tx_channel=args.tx_channel,
+    )
+    show = not args.no_progress and sys.stderr.isatty()
+    progress = _Progress() if show else None
+    try:
+        result = replay(args.logs, config, args.out, options, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
+    summary = result.summary
+    frames = summary["frames"]
+    print(f"{frames['replayed']} frames replayed ({frames['bad_lines_skipped']} bad lines skipped), "
+          f"outputs in {result.out_dir}{' (PARTIAL)' if result.partial else ''}")
+    if "cycles" in summary:
+        print(f"{summary['cycles']} cycles, final state {summary['final_state']}, "
+              f"{len(summary['transitions'])} transitions")
+    for message, reasons in summary["e2e_rejections"].items():
+        for reason, count in reasons.items():
+            print(f"  rejected {message} {reason}: {count}")
+    if "compare" in summary:
+        _print_compare(summary["compare"])
+    return EXIT_INTERRUPTED if result.partial else EXIT_OK
+
+
+def _print_compare(compare: dict) -> None:
+    print(f"compare (tolerance {compare['tolerance']:g}): paired {compare['paired']}, "
+          f"unpaired {compare['unpaired']}")
+    print(f"  {'signal':<36} {'frames':>8} {'max abs':>12} {'rms':>12}  first divergence")
+    for name, d in compare["signals"].items():
+        first = "-" if d["first_divergence"] is None else f"{d['first_divergence']:.6f}"
+        print(f"  {name:<36} {d['frames']:>8} {d['max_abs']:>12.6g} {d['rms']:>12.6g}  {first}")
+
+
+def _run_to_bus(args: argparse.Namespace) -> int:
+    import can
+
+    if not args.channel:
+        raise ConfigError("replay --to-bus: --channel is required")
+    try:
+        bus = can.Bus(interface=args.interface, channel=args.channel)
+    except (can.CanError, OSError, ValueError, ImportError) as error:
+        raise BusError(f"cannot open {args.interface} {args.channel}: {error}") from error
+    with bus:
+        result = play_to_bus(merge_logs(args.logs, skip_bad_lines=args.skip_bad_lines), bus, SystemClock(),
+                             rate=args.rate, only_ids=args.only_ids, exclude_ids=args.exclude_ids)
+    print(f"sent {result.sent} frames ({result.skipped} skipped, {result.errors} send errors), "
+          f"worst lateness {result.max_lateness * 1e3:.3f} ms{' (interrupted)' if result.partial else ''}")
+    return EXIT_INTERRUPTED if result.partial else EXIT_OK

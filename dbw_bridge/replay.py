@@ -1,0 +1,850 @@
+"""Offline replay: CAN logs through the :class:`~dbw_bridge.bridge.Bridge` core, in log time.
+
+:func:`replay` is a pure loop over frames: for each frame it first ticks every
+control cycle whose time is <= the frame's time (cycle ``k`` is at
+``round(t0 + k * cycle_time, 6)``, ``t0`` the first replayed frame's time; the
+rounding to microseconds matches candump's resolution, so a command frame read
+back from ``commands.log`` lands on the cycle that produced it), then feeds the
+frame. There is no wall clock: the same inputs give byte-identical outputs.
+Progress reporting is a callback the caller passes in.
+
+Outputs (each written to a temporary file and renamed into place, so a file
+is either complete or absent; ``summary.json`` is written last):
+
+- ``commands.log``: the bridge's frames, candump ``-L``, stamped with the cycle time;
+- ``signals.csv``: one row per cycle (see :func:`cycle_columns`), or with
+  ``decode_only`` one row per decoded frame (see :func:`decode_columns`);
+- ``summary.json``: counts, E2E rejections, timeouts, events, comparison;
+- ``report.png`` with ``report=True`` and matplotlib installed.
+
+The fast path reads candump logs with :meth:`CandumpReader.iter_raw` restricted
+to the ids the config uses, so other ids cost only a glance at their id text
+and are not counted per id (``count_all_ids`` reads and counts every id, at
+about a third of the speed). Error and remote frames are not replayed.
+
+:func:`play_to_bus` is the other shell: a log onto a python-can bus in real
+time (or scaled), paced to absolute deadlines of an injected clock.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import json
+import logging
+import math
+import os
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field, fields
+from operator import attrgetter, itemgetter
+from pathlib import Path
+from typing import IO, Any, Protocol
+
+import can
+
+from dbw_bridge.bridge import Bridge, CycleRecord
+from dbw_bridge.canlog import CAN_EFF_FLAG, CandumpReader, Frame, RawFrame, open_log
+from dbw_bridge.config import BridgeConfig
+from dbw_bridge.control.types import LonDebug
+from dbw_bridge.e2e import E2EStatus
+from dbw_bridge.fileio import atomic_write
+from dbw_bridge.inputs import build_rx_messages
+from dbw_bridge.safety import Fault
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "Clock",
+    "PlayResult",
+    "ReplayOptions",
+    "ReplayResult",
+    "cycle_columns",
+    "decode_columns",
+    "open_raw_sources",
+    "play_to_bus",
+    "replay",
+]
+
+_ID_MASK = 0x1FFFFFFF
+_FLUSH_ROWS = 4096
+#: Events kept in summary.json; later ones are only counted.
+MAX_EVENTS = 10_000
+#: Points kept per series for report.png (decimated by 2 whenever exceeded).
+REPORT_POINTS = 20_000
+OUTPUT_NAMES = ("commands.log", "signals.csv", "summary.json", "report.png")
+
+#: ``progress(frames_so_far, log_time)``, called every ``progress_every`` frames and at the end.
+ProgressFn = Callable[[int, float], None]
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayOptions:
+    """What to replay and how. Times are log time [s]; ``end`` is inclusive."""
+
+    channels: frozenset[str] | None = None
+    start: float | None = None
+    end: float | None = None
+    decode_only: bool = False
+    compare: bool = False
+    tolerance: float = 1e-9  # [signal unit] a difference above this is a divergence
+    skip_bad_lines: bool = False
+    count_all_ids: bool = False
+    report: bool = False
+    tx_channel: str | None = None  # channel of commands.log; default: the first replayed frame's
+    progress_every: int = 1 << 16
+
+
+@dataclass(slots=True)
+class ReplayResult:
+    """What :func:`replay` did; ``summary`` is what ``summary.json`` holds."""
+
+    summary: dict[str, Any]
+    out_dir: Path
+    partial: bool
+    written: list[Path] = field(default_factory=list)
+
+
+def _hex_id(can_id: int) -> str:
+    if can_id & CAN_EFF_FLAG:
+        return f"0x{can_id & _ID_MASK:08X}x"
+    return f"0x{can_id:03X}"
+
+
+# ---------------------------------------------------------------- sources
+
+
+class _RawSource:
+    """One log as ``(timestamp, channel, can_id, data)`` tuples (CAN_EFF_FLAG on 29-bit ids)."""
+
+    def __init__(self, path: str | os.PathLike[str], ids: set[int] | None, skip_bad_lines: bool) -> None:
+        self.path = Path(path)
+        self._ids = ids
+        self._reader = open_log(self.path, skip_bad_lines=skip_bad_lines)
+
+    @property
+    def bad_lines(self) -> int:
+        return getattr(self._reader, "bad_lines", 0)
+
+    def close(self) -> None:
+        self._reader.close()  # type: ignore[attr-defined]
+
+    def __iter__(self) -> Iterator[RawFrame]:
+        reader = self._reader
+        if isinstance(reader, CandumpReader):
+            return reader.iter_raw(ids=self._ids)
+        return self._from_frames(reader)
+
+    def _from_frames(self, reader: Iterable[Frame]) -> Iterator[RawFrame]:
+        ids = self._ids
+        for frame in reader:
+            if frame.is_error or frame.is_remote:
+                continue
+            can_id = frame.arbitration_id | CAN_EFF_FLAG if frame.is_extended_id else frame.arbitration_id
+            if ids is None or can_id in ids:
+                channel = frame.channel
+                yield frame.timestamp, "" if channel is None else str(channel), can_id, frame.data
+
+
+@contextlib.contextmanager
+def open_raw_sources(paths: Sequence[str | os.PathLike[str]], ids: set[int] | None = None,
+                     skip_bad_lines: bool = False) -> Iterator[tuple[Iterator[RawFrame], list[_RawSource]]]:
+    """Raw frames of ``paths`` merged in time order (streaming), and the sources (for bad_lines).
+
+    Each log must be in time order itself; equal times keep the order of ``paths``.
+    """
+    with contextlib.ExitStack() as stack:
+        sources = []
+        for path in paths:
+            source = _RawSource(path, ids, skip_bad_lines)
+            stack.callback(source.close)
+            sources.append(source)
+        if len(sources) == 1:
+            frames: Iterator[RawFrame] = iter(sources[0])
+        else:
+            frames = heapq.merge(*sources, key=itemgetter(0))
+        yield frames, sources
+
+
+def _select(frames: Iterator[RawFrame], options: ReplayOptions) -> Iterator[RawFrame]:
+    """Channel and time-window selection (a pass-through generator only when asked for)."""
+    channels, start, end = options.channels, options.start, options.end
+    if channels:
+        frames = (f for f in frames if f[1] in channels)
+    if start is not None:
+        frames = _from_time(frames, start)
+    if end is not None:
+        frames = _until_time(frames, end)
+    return frames
+
+
+def _from_time(frames: Iterator[RawFrame], start: float) -> Iterator[RawFrame]:
+    for frame in frames:
+        if frame[0] >= start:
+            yield frame
+            break
+    yield from frames
+
+
+def _until_time(frames: Iterator[RawFrame], end: float) -> Iterator[RawFrame]:
+    for frame in frames:
+        if frame[0] > end:
+            return
+        yield frame
+
+
+# ---------------------------------------------------------------- signals.csv layouts
+
+_CYCLE_RECORD = ("speed", "gear", "pitch", "target_speed", "target_accel")
+_COMMAND = ("throttle_pct", "brake_pct", "enable", "accel_cmd")
+_DEBUG_FIELDS = tuple(f.name for f in fields(LonDebug))
+
+
+def cycle_columns(config: BridgeConfig) -> tuple[str, ...]:
+    """Header of the per-cycle ``signals.csv``.
+
+    ``time``, ``state``, ``faults`` (DBW_STATUS.FAULT_FLAGS as an int) and
+    ``fault_names`` (``|``-separated); ``in_<role>``: the last decoded value of
+    every configured role in SI units (empty before its first frame, whether
+    fresh or not; flags as ``True``/``False``, enums as the bridge's names); ``speed`` .. ``target_accel``: what the cycle used (fresh and
+    plausible, else the bridge's default); ``cmd_*``: the pedal command after
+    the envelope; ``dbg_*``: the controller's LonDebug (empty when it did not run).
+    """
+    return (
+        ("time", "state", "faults", "fault_names")
+        + tuple(f"in_{role}" for role in config.inputs)
+        + _CYCLE_RECORD
+        + tuple(f"cmd_{name}" for name in _COMMAND)
+        + tuple(f"dbg_{name}" for name in _DEBUG_FIELDS)
+    )
+
+
+def decode_columns(config: BridgeConfig) -> tuple[str, ...]:
+    """Header of the decode-only ``signals.csv``: one row per frame of a configured message.
+
+    ``timestamp`` (6 decimals, as in the log), ``channel``, ``message``,
+    ``e2e`` (E2EStatus name), then one column per configured role (SI units);
+    a row fills the roles its message carries and leaves the others empty, and
+    a rejected frame leaves all of them empty.
+    """
+    return ("timestamp", "channel", "message", "e2e") + tuple(config.inputs)
+
+
+def _fault_text(faults: int, cache: dict[int, str]) -> str:
+    text = cache.get(faults)
+    if text is None:
+        names = "|".join(f.name for f in Fault if f & faults and f.name)
+        text = cache[faults] = f"{faults},{names}"
+    return text
+
+
+class _Decimator:
+    """Keeps at most ~``limit`` evenly spaced points of a stream (memory stays flat)."""
+
+    def __init__(self, limit: int = REPORT_POINTS) -> None:
+        self.limit = limit
+        self.points: list[tuple[float, ...]] = []
+        self.stride = 1
+        self._n = 0
+
+    def add(self, point: tuple[float, ...]) -> None:
+        if self._n % self.stride == 0:
+            self.points.append(point)
+            if len(self.points) >= 2 * self.limit:
+                self.points = self.points[::2]
+                self.stride *= 2
+        self._n += 1
+
+
+# ---------------------------------------------------------------- compare
+
+
+@dataclass(slots=True)
+class _SignalDiff:
+    count: int = 0
+    max_abs: float = 0.0
+    sum_sq: float = 0.0
+    first_divergence: float | None = None
+
+
+class _Comparer:
+    """Recorded command frames against the bridge's latest frame of the same id."""
+
+    def __init__(self, config: BridgeConfig, tolerance: float) -> None:
+        self.codec = config.codec
+        self.tolerance = tolerance
+        self.ids = {o.frame_id | (CAN_EFF_FLAG if config.messages[o.message].is_extended_id else 0)
+                    for o in config.outputs.values()}
+        self.names = {cid: self.codec.message(cid & _ID_MASK).name for cid in self.ids}
+        self.latest: dict[int, bytes] = {}
+        self.diffs: dict[str, dict[str, _SignalDiff]] = {}
+        self.paired = Counter()
+        self.unpaired = Counter()
+        self.undecodable = Counter()
+
+    def recorded(self, can_id: int, data: bytes, now: float) -> None:
+        name = self.names[can_id]
+        ours = self.latest.get(can_id)
+        if ours is None:
+            self.unpaired[name] += 1
+            return
+        try:
+            theirs = self.codec.decode(can_id & _ID_MASK, data)
+        except ValueError:
+            self.undecodable[name] += 1
+            return
+        mine = self.codec.decode(can_id & _ID_MASK, ours)
+        self.paired[name] += 1
+        per_signal = self.diffs.setdefault(name, {})
+        for signal, value in mine.items():
+            d = per_signal.get(signal)
+            if d is None:
+                d = per_signal[signal] = _SignalDiff()
+            diff = abs(float(theirs[signal]) - float(value))
+            d.count += 1
+            d.sum_sq += diff * diff
+            if diff > d.max_abs:
+                d.max_abs = diff
+            if diff > self.tolerance and d.first_divergence is None:
+                d.first_divergence = now
+
+    def as_dict(self) -> dict[str, Any]:
+        signals = {}
+        for name, per_signal in sorted(self.diffs.items()):
+            for signal, d in per_signal.items():
+                signals[f"{name}.{signal}"] = {
+                    "frames": d.count,
+                    "max_abs": d.max_abs,
+                    "rms": math.sqrt(d.sum_sq / d.count) if d.count else 0.0,
+                    "first_divergence": d.first_divergence,
+                }
+        return {
+            "tolerance": self.tolerance,
+            "paired": dict(sorted(self.paired.items())),
+            "unpaired": dict(sorted(self.unpaired.items())),
+            "undecodable": dict(sorted(self.undecodable.items())),
+            "signals": signals,
+            "diverged": sorted(k for k, v in signals.items() if v["first_divergence"] is not None),
+        }
+
+
+# ---------------------------------------------------------------- the loops
+
+
+class _Outputs:
+    """The run's output files, each atomic; all removed on an error."""
+
+    def __init__(self, out_dir: Path, stack: contextlib.ExitStack) -> None:
+        self.out_dir = out_dir
+        self._stack = stack
+        self.written: list[Path] = []
+
+    def open(self, name: str) -> IO[str]:
+        handle = self._stack.enter_context(atomic_write(self.out_dir / name, newline="\n"))
+        self.written.append(self.out_dir / name)
+        return handle
+
+
+def _used_ids(config: BridgeConfig, compare: bool) -> set[int]:
+    ids = set()
+    tx = {o.frame_id for o in config.outputs.values()}
+    for message in config.messages.values():
+        if message.frame_id in tx and not compare:
+            continue
+        ids.add(message.frame_id | (CAN_EFF_FLAG if message.is_extended_id else 0))
+    return ids
+
+
+def replay(
+    paths: Sequence[str | os.PathLike[str]],
+    config: BridgeConfig,
+    out_dir: str | os.PathLike[str],
+    options: ReplayOptions = ReplayOptions(),
+    progress: ProgressFn | None = None,
+    frames: Iterable[RawFrame] | None = None,
+) -> ReplayResult:
+    """Replay the logs ``paths`` (or the raw ``frames`` given instead) through ``config``'s bridge.
+
+    Writes the outputs into ``out_dir`` (created if needed). A KeyboardInterrupt
+    during the loop ends it early: what was done is written and the summary is
+    marked ``"partial": true`` (the caller decides the exit status).
+
+    :raises LogFormatError: a malformed log line (unless ``skip_bad_lines``); nothing is written.
+    :raises OSError: a log cannot be read or an output written.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if options.decode_only and options.compare:
+        raise ValueError("compare needs the full replay, not decode_only")
+    ids = None if options.count_all_ids else _used_ids(config, options.compare)
+    with contextlib.ExitStack() as stack:
+        if frames is None:
+            source_iter, sources = stack.enter_context(open_raw_sources(paths, ids, options.skip_bad_lines))
+        else:
+            source_iter, sources = iter(frames), []
+        selected = _select(source_iter, options)
+        outputs = _Outputs(out, stack)
+        if options.decode_only:
+            loop: _Loop = _DecodeLoop(config, outputs, options)
+        else:
+            loop = _ReplayLoop(config, outputs, options)
+        try:
+            loop.run(selected, progress, options.progress_every)
+        except KeyboardInterrupt:
+            loop.partial = True
+            log.warning("interrupted after %d frames: writing what is done, summary marked partial",
+                        loop.frames)
+        loop.finish()
+        bad_lines = sum(s.bad_lines for s in sources)
+    written = list(outputs.written)
+    summary = loop.summary([str(p) for p in paths], options, bad_lines)
+    if options.report and not options.decode_only:
+        png = _write_report(loop, out / "report.png")  # type: ignore[arg-type]
+        if png is not None:
+            written.append(png)
+    with atomic_write(out / "summary.json", newline="\n") as handle:
+        json.dump(summary, handle, indent=2, sort_keys=False, allow_nan=True)
+        handle.write("\n")
+    written.append(out / "summary.json")
+    for name in OUTPUT_NAMES:  # outputs of an earlier run that this one did not produce
+        stale = out / name
+        if stale not in written:
+            with contextlib.suppress(FileNotFoundError):
+                stale.unlink()
+                log.info("removed %s from an earlier run", stale)
+    return ReplayResult(summary, out, loop.partial, written)
+
+
+class _Loop:
+    """Shared counters of both loops."""
+
+    partial: bool
+    frames: int
+    first_time: float | None
+    last_time: float | None
+
+    def run(self, frames: Iterator[RawFrame], progress: ProgressFn | None, every: int) -> None:
+        raise NotImplementedError
+
+    def finish(self) -> None:
+        raise NotImplementedError
+
+    def summary(self, paths: list[str], options: ReplayOptions, bad_lines: int) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def _base_summary(self, mode: str, paths: list[str], options: ReplayOptions, bad_lines: int,
+                      per_id: dict[int, int]) -> dict[str, Any]:
+        return {
+            "mode": mode,
+            "partial": self.partial,
+            "logs": paths,
+            "options": {
+                "channels": sorted(options.channels) if options.channels else None,
+                "start": options.start,
+                "end": options.end,
+                "skip_bad_lines": options.skip_bad_lines,
+                "count_all_ids": options.count_all_ids,
+            },
+            "frames": {
+                "replayed": self.frames,
+                "bad_lines_skipped": bad_lines,
+                "per_id": {_hex_id(k): per_id[k] for k in sorted(per_id)},
+                "ids_counted": "all" if options.count_all_ids else "configured",
+            },
+            "log_time": {"first": self.first_time, "last": self.last_time},
+        }
+
+
+class _ReplayLoop(_Loop):
+    """The full replay: bridge, cycles in log time, commands.log and per-cycle signals.csv."""
+
+    def __init__(self, config: BridgeConfig, outputs: _Outputs, options: ReplayOptions) -> None:
+        self.config = config
+        self.bridge = Bridge(config)
+        self.partial = False
+        self.frames = 0
+        self.first_time = None
+        self.last_time = None
+        self.per_id: dict[int, int] = {}
+        self.events: list[dict[str, Any]] = []
+        self.events_dropped = 0
+        self.cycle_time = config.cycle_time
+        self.tx_channel = options.tx_channel
+        self.comparer = _Comparer(config, options.tolerance) if options.compare else None
+        self.plot = _Decimator() if options.report else None
+        self._signals = outputs.open("signals.csv")
+        self._commands = outputs.open("commands.log")
+        self._signals.write(",".join(cycle_columns(config)) + "\n")
+        self._rows: list[str] = []
+        self._lines: list[str] = []
+        self._roles = tuple(config.inputs)
+
+    def run(self, frames: Iterator[RawFrame], progress: ProgressFn | None, every: int) -> None:
+        bridge = self.bridge
+        on_raw = bridge.on_raw
+        step = bridge.step
+        per_id = self.per_id
+        get_count = per_id.get
+        rows, lines = self._rows, self._lines
+        row_of = self._row_maker()
+        comparer = self.comparer
+        divert = comparer.ids if comparer is not None else frozenset()
+        latest = comparer.latest if comparer is not None else None
+        plot = self.plot
+        period = self.cycle_time
+        heads: dict[int, str] = {}
+        mask = every - 1 if every > 0 and every & (every - 1) == 0 else None
+        n = self.frames
+        t0 = k = None
+        next_t = math.inf
+        stamp = ""
+        ts = math.nan
+        standard_only = not any(cid & CAN_EFF_FLAG for cid in _used_ids(self.config, True))
+        try:
+            for ts, channel, cid, data in frames:
+                if t0 is None:
+                    t0, k, next_t = ts, 0, ts
+                    self.first_time = ts
+                    if self.tx_channel is None:
+                        self.tx_channel = channel or "can0"
+                    head_channel = f" {self.tx_channel} "
+                while next_t <= ts:
+                    sent = step(next_t)
+                    record = bridge.last_cycle
+                    rows.append(row_of(record))
+                    if sent:
+                        stamp = f"({next_t:017.6f}){head_channel}"
+                        for msg in sent:
+                            fid = msg.arbitration_id
+                            head = heads.get(fid)
+                            if head is None:
+                                head = heads[fid] = f"{fid:08X}#" if msg.is_extended_id else f"{fid:03X}#"
+                            lines.append(f"{stamp}{head}{msg.data.hex().upper()}\n")
+                            if latest is not None:
+                                latest[fid | (CAN_EFF_FLAG if msg.is_extended_id else 0)] = bytes(msg.data)
+                    if plot is not None:
+                        cmd = record.command
+                        plot.add((next_t, record.speed, record.target_speed, cmd.throttle_pct,
+                                  cmd.brake_pct, float(record.state), float(record.faults)))
+                    k += 1
+                    next_t = round(t0 + k * period, 6)
+                    if len(rows) >= _FLUSH_ROWS:
+                        self._flush()
+                n += 1
+                per_id[cid] = get_count(cid, 0) + 1
+                if cid in divert:
+                    comparer.recorded(cid, data, ts)  # type: ignore[union-attr]
+                elif standard_only:
+                    on_raw(cid, data, ts)
+                else:
+                    on_raw(cid & _ID_MASK, data, ts, cid > _ID_MASK)
+                if mask is not None and n & mask == 0 and progress is not None:
+                    self.frames = n
+                    progress(n, ts)
+        finally:
+            self.frames = n
+            self.last_time = None if t0 is None else ts
+            if progress is not None:
+                progress(n, ts)
+
+    def _row_maker(self) -> Callable[[CycleRecord], str]:
+        values = self.bridge._value  # the last decoded value of each role (read only)
+        roles = self._roles
+        all_roles = itemgetter(*roles) if len(roles) > 1 else None
+        debug_of = attrgetter(*_DEBUG_FIELDS)
+        no_debug = "," * (len(_DEBUG_FIELDS) - 1)
+        fault_cache: dict[int, str] = {}
+        state_names: dict[Any, str] = {}
+        join = ",".join
+
+        def row(record: CycleRecord) -> str:
+            state = record.state
+            name = state_names.get(state)
+            if name is None:
+                name = state_names[state] = state.name
+            if all_roles is not None and len(values) >= len(roles):
+                inputs = join(map(str, all_roles(values)))
+            else:
+                inputs = join([str(values.get(r, "")) for r in roles])
+            cmd = record.command
+            debug = record.debug
+            dbg = no_debug if debug is None else join(map(str, debug_of(debug)))
+            return (f"{record.time!r},{name},{_fault_text(int(record.faults), fault_cache)},{inputs},"
+                    f"{record.speed!r},{record.gear},{record.pitch!r},{record.target_speed!r},"
+                    f"{record.target_accel!r},{cmd.throttle_pct!r},{cmd.brake_pct!r},"
+                    f"{cmd.enable},{cmd.accel_cmd!r},{dbg}\n")
+
+        return row
+
+    def _flush(self) -> None:
+        self._signals.writelines(self._rows)
+        self._rows.clear()
+        self._commands.writelines(self._lines)
+        self._lines.clear()
+        self._drain()
+
+    def _drain(self) -> None:
+        for event in self.bridge.drain_events():
+            if len(self.events) < MAX_EVENTS:
+                self.events.append({"time": event.time, "kind": event.kind, "detail": event.detail})
+            else:
+                self.events_dropped += 1
+
+    def finish(self) -> None:
+        self._flush()
+
+    def summary(self, paths: list[str], options: ReplayOptions, bad_lines: int) -> dict[str, Any]:
+        stats = self.bridge.stats
+        rejected: dict[str, dict[str, int]] = {}
+        for (message, reason), count in sorted(stats.rejected.items()):
+            rejected.setdefault(message, {})[reason] = count
+        result = self._base_summary("replay", paths, options, bad_lines, self.per_id)
+        result.update({
+            "cycle_time": self.cycle_time,
+            "cycles": stats.cycles,
+            "tx_channel": self.tx_channel,
+            "e2e_rejections": rejected,
+            "accepted": dict(sorted(stats.accepted.items())),
+            "timeouts": dict(sorted(stats.timeouts.items())),
+            "final_state": self.bridge.state.name,
+            "transitions": [e for e in self.events if e["kind"] == "transition"],
+            "events": self.events,
+            "events_dropped": self.events_dropped,
+            "bridge": stats.as_dict(),
+        })
+        if self.comparer is not None:
+            result["compare"] = self.comparer.as_dict()
+        return result
+
+
+class _DecodeLoop(_Loop):
+    """Decode only: E2E check and role values of every frame of a configured message."""
+
+    def __init__(self, config: BridgeConfig, outputs: _Outputs, options: ReplayOptions) -> None:
+        self.config = config
+        self.partial = False
+        self.frames = 0
+        self.first_time = None
+        self.last_time = None
+        self.per_id: dict[int, int] = {}
+        self.statuses: Counter[tuple[str, str]] = Counter()
+        self._signals = outputs.open("signals.csv")
+        self._signals.write(",".join(decode_columns(config)) + "\n")
+        self._rx = build_rx_messages(config)
+
+    def _decoders(self) -> dict[int, Callable[[float, str, bytes], str]]:
+        """Per can_id (with CAN_EFF_FLAG for 29-bit): a function making the row of one frame."""
+        config = self.config
+        roles = list(config.inputs)
+        width = len(roles)
+        statuses = self.statuses
+        result = {}
+        for fid, rx in self._rx.items():
+            layout = config.codec.message(fid)
+            decode = config.codec.decoder(fid)
+            check = rx.receiver.check
+            length = layout.length
+            name = rx.name
+            converts = [(roles.index(r.role), r.convert) for r in rx.readings]
+            converts.sort(key=itemgetter(0))
+            empty = "," * (width - 1) if width else ""
+            if converts:
+                first, last = converts[0][0], converts[-1][0]
+                lead = "," * first
+                trail = "," * (width - 1 - last)
+                gaps = []
+                previous = first
+                for index, convert in converts:
+                    gaps.append(("," * (index - previous), convert))
+                    previous = index
+            else:
+                lead = trail = ""
+                gaps = []
+
+            def row(ts: float, channel: str, data: bytes, *, decode=decode, check=check, length=length,
+                    name=name, gaps=gaps, lead=lead, trail=trail, empty=empty) -> str:
+                status = check(data) if len(data) == length else E2EStatus.BAD_DLC
+                statuses[(name, status.name)] += 1
+                if status > E2EStatus.NOT_PROTECTED or not gaps:
+                    return f"{ts:.6f},{channel},{name},{status.name},{empty}\n"
+                decoded = decode(data)
+                cells = "".join([gap + str(convert(decoded)) for gap, convert in gaps])
+                return f"{ts:.6f},{channel},{name},{status.name},{lead}{cells}{trail}\n"
+
+            cid = fid | (CAN_EFF_FLAG if layout.is_extended_frame else 0)
+            result[cid] = row
+        return result
+
+    def run(self, frames: Iterator[RawFrame], progress: ProgressFn | None, every: int) -> None:
+        decoders = self._decoders()
+        get_decoder = decoders.get
+        per_id = self.per_id
+        get_count = per_id.get
+        rows: list[str] = []
+        write = self._signals.writelines
+        mask = every - 1 if every > 0 and every & (every - 1) == 0 else None
+        n = 0
+        ts = math.nan
+        try:
+            for ts, channel, cid, data in frames:
+                if n == 0:
+                    self.first_time = ts
+                n += 1
+                per_id[cid] = get_count(cid, 0) + 1
+                row = get_decoder(cid)
+                if row is not None:
+                    rows.append(row(ts, channel, data))
+                    if len(rows) >= _FLUSH_ROWS:
+                        write(rows)
+                        rows.clear()
+                if mask is not None and n & mask == 0 and progress is not None:
+                    self.frames = n
+                    progress(n, ts)
+        finally:
+            write(rows)
+            self.frames = n
+            self.last_time = ts if n else None
+            if progress is not None:
+                progress(n, ts)
+
+    def finish(self) -> None:
+        pass
+
+    def summary(self, paths: list[str], options: ReplayOptions, bad_lines: int) -> dict[str, Any]:
+        e2e: dict[str, dict[str, int]] = {}
+        rejected: dict[str, dict[str, int]] = {}
+        for (message, reason), count in sorted(self.statuses.items()):
+            e2e.setdefault(message, {})[reason] = count
+            if reason not in ("OK", "NOT_PROTECTED"):
+                rejected.setdefault(message, {})[reason] = count
+        result = self._base_summary("decode-only", paths, options, bad_lines, self.per_id)
+        result.update({"e2e": e2e, "e2e_rejections": rejected})
+        return result
+
+
+# ---------------------------------------------------------------- report.png
+
+
+def _write_report(loop: _ReplayLoop, path: Path) -> Path | None:
+    """Speed and target, pedals, state and faults over log time; None if matplotlib is missing."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        log.info("matplotlib is not installed (the 'report' extra): no report.png")
+        return None
+    points = loop.plot.points if loop.plot is not None else []
+    if not points:
+        log.info("no cycles: no report.png")
+        return None
+    t0 = points[0][0]
+    t = [p[0] - t0 for p in points]
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(11, 8), constrained_layout=True)
+    axes[0].plot(t, [p[1] for p in points], label="speed (measured)", lw=1)
+    axes[0].plot(t, [p[2] for p in points], label="target speed", lw=1, ls="--")
+    axes[0].set_ylabel("speed [m/s]")
+    axes[0].legend(loc="upper right")
+    axes[1].plot(t, [p[3] for p in points], label="throttle", lw=1, color="tab:green")
+    axes[1].plot(t, [p[4] for p in points], label="brake", lw=1, color="tab:red")
+    axes[1].set_ylabel("pedal command [%]")
+    axes[1].legend(loc="upper right")
+    axes[2].step(t, [p[5] for p in points], where="post", label="state", lw=1)
+    axes[2].set_yticks(range(5), ["OFF", "READY", "ENGAGED", "SAFE_STOP", "FAULT"])
+    axes[2].set_ylim(-0.5, 4.5)
+    twin = axes[2].twinx()
+    twin.step(t, [p[6] for p in points], where="post", color="tab:orange", lw=1, label="fault flags")
+    twin.set_ylabel("FAULT_FLAGS (int)", color="tab:orange")
+    axes[2].set_xlabel(f"log time - {t0:.6f} [s]")
+    axes[2].set_ylabel("state")
+    fig.suptitle("dbw-bridge replay")
+    try:
+        with atomic_write(path, mode="wb") as handle:
+            fig.savefig(handle, format="png", dpi=100, metadata={"Software": None})
+    finally:
+        plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------- onto a bus
+
+
+class Clock(Protocol):
+    """Monotonic seconds and sleeping to an absolute deadline (injected for tests)."""
+
+    def monotonic(self) -> float: ...
+    def sleep_until(self, deadline: float) -> None: ...
+
+
+class SystemClock:
+    """:func:`time.monotonic` and :func:`time.sleep` towards an absolute deadline."""
+
+    def monotonic(self) -> float:
+        return time.monotonic()
+
+    def sleep_until(self, deadline: float) -> None:
+        delay = deadline - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+
+
+@dataclass(slots=True)
+class PlayResult:
+    """What :func:`play_to_bus` sent."""
+
+    sent: int = 0
+    skipped: int = 0
+    errors: int = 0
+    max_lateness: float = 0.0  # [s] worst send time after its deadline
+    partial: bool = False
+
+
+def play_to_bus(
+    frames: Iterable[Frame],
+    bus: can.BusABC,
+    clock: Clock | None = None,
+    rate: float = 1.0,
+    only_ids: set[int] | None = None,
+    exclude_ids: set[int] | None = None,
+) -> PlayResult:
+    """Send ``frames`` onto ``bus`` at their log times scaled by 1/``rate``, like canplayer.
+
+    Frame ``i`` is sent at ``start + (t_i - t_0) / rate`` on ``clock`` (absolute
+    deadlines: a late send does not delay the ones after it). Error frames are
+    skipped; ids are filtered by ``only_ids``/``exclude_ids`` (29-bit ids with
+    CAN_EFF_FLAG). A send that raises :class:`can.CanError` is counted and logged.
+    Ctrl-C stops early and returns with ``partial`` set.
+
+    :raises ValueError: ``rate`` is not positive.
+    """
+    if not rate > 0:
+        raise ValueError(f"rate must be > 0, got {rate!r}")
+    clock = clock or SystemClock()
+    result = PlayResult()
+    start = log_start = None
+    try:
+        for frame in frames:
+            can_id = frame.arbitration_id | CAN_EFF_FLAG if frame.is_extended_id else frame.arbitration_id
+            if frame.is_error or (only_ids is not None and can_id not in only_ids) or (
+                    exclude_ids is not None and can_id in exclude_ids):
+                result.skipped += 1
+                continue
+            if start is None:
+                start, log_start = clock.monotonic(), frame.timestamp
+            deadline = start + (frame.timestamp - log_start) / rate  # type: ignore[operator]
+            clock.sleep_until(deadline)
+            lateness = clock.monotonic() - deadline
+            if lateness > result.max_lateness:
+                result.max_lateness = lateness
+            try:
+                bus.send(frame.to_message())
+                result.sent += 1
+            except can.CanError as error:
+                result.errors += 1
+                if result.errors <= 5 or result.errors % 1000 == 0:
+                    log.warning("send of 0x%X failed (%d so far): %s", frame.arbitration_id, result.errors, error)
+    except KeyboardInterrupt:
+        result.partial = True
+    return result
