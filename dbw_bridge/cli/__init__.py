@@ -25,6 +25,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "dbw_bridge.cli.check_config",
     "dbw_bridge.cli.decode",
     "dbw_bridge.cli.run",
+    "dbw_bridge.cli.replay",
 )
 
 EXIT_OK = 0
