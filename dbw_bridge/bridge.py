@@ -33,6 +33,15 @@ from dbw_bridge.safety import ROLE_TIMEOUT_FLAG, Conditions, DbwState, Envelope,
 
 _GEARS = {g.name.lower(): g for g in Gear}
 _NEVER = -math.inf
+_BAD_DLC = E2EStatus.BAD_DLC
+_NOT_PROTECTED = E2EStatus.NOT_PROTECTED
+# fault bits as plain ints: IntFlag arithmetic is slow on the per-cycle path
+_ROLE_TIMEOUT_BITS = {role: int(flag) for role, flag in ROLE_TIMEOUT_FLAG.items()}
+_IMPLAUSIBLE = int(Fault.IMPLAUSIBLE)
+_E2E = int(Fault.E2E)
+_DRIVER_OVERRIDE = int(Fault.DRIVER_OVERRIDE)
+_GEAR_MISMATCH = int(Fault.GEAR_MISMATCH)
+_CAN_BUS = int(Fault.CAN_BUS)
 
 #: How long one error frame keeps the CAN-bus fault flag raised [s].
 BUS_ERROR_HOLD = 1.0
@@ -150,17 +159,26 @@ class Bridge:
         self._decoders = {fid: config.codec.decoder(fid) for fid in self._rx}
         self._lengths = {fid: config.codec.message(fid).length for fid in self._rx}
         self._extended = {fid: config.codec.message(fid).is_extended_frame for fid in self._rx}
-        self._role_fns = {fid: tuple((r.role, r.convert) for r in rx.readings) for fid, rx in self._rx.items()}
         self._rx_consecutive_rejects = {fid: 0 for fid in self._rx}
+        # per frame id: (extended, length, E2E check, decoder, (role, convert, lo, hi)..., name)
+        self._rx_fast: dict[int, tuple] = {}
+        for fid, rx in self._rx.items():
+            readings = []
+            for r in rx.readings:
+                cfg = config.inputs[r.role]
+                lo = None if cfg.minimum is None else cfg.minimum - 1e-9
+                hi = None if cfg.maximum is None else cfg.maximum + 1e-9
+                readings.append((r.role, r.convert, lo, hi))
+            self._rx_fast[fid] = (
+                self._extended[fid], self._lengths[fid], rx.receiver.check, self._decoders[fid], tuple(readings), rx.name
+            )
+        self._max_speed_step = config.safety.max_speed_jump_accel
         self._guarded = {fid for fid, rx in self._rx.items() if any(self._is_required(r.role) for r in rx.readings)}
         # role state
         self._value: dict[str, Any] = {}
         self._stamp: dict[str, float] = {role: _NEVER for role in config.inputs}
         self._plausible: dict[str, bool] = {role: True for role in config.inputs}
         self._timeouts = {role: cfg.timeout for role, cfg in config.inputs.items()}
-        self._ranges = {
-            role: (cfg.minimum, cfg.maximum) for role, cfg in config.inputs.items() if cfg.minimum is not None
-        }
         self._required = tuple(role for role, cfg in config.inputs.items() if cfg.required)
         self._timed_out: set[str] = set()
         stop_max = config.inputs.get("stop_distance")
@@ -207,37 +225,34 @@ class Bridge:
         """Take one received data frame without a ``can.Message`` (the replay fast path)."""
         stats = self.stats
         stats.frames += 1
-        decode = self._decoders.get(frame_id)
-        if decode is None or self._extended[frame_id] != is_extended_id:
+        entry = self._rx_fast.get(frame_id)
+        if entry is None or entry[0] != is_extended_id:
             stats.unknown_id += 1
             return
-        rx = self._rx[frame_id]
-        if len(data) != self._lengths[frame_id]:
-            status = E2EStatus.BAD_DLC
-        else:
-            status = rx.receiver.check(data)
-        if status > E2EStatus.NOT_PROTECTED:
-            stats.rejected[(rx.name, status.name)] += 1
+        extended, length, check, decode, readings, name = entry
+        status = check(data) if len(data) == length else _BAD_DLC
+        if status > _NOT_PROTECTED:
+            stats.rejected[(name, status.name)] += 1
             self._rx_consecutive_rejects[frame_id] += 1
             return
         self._rx_consecutive_rejects[frame_id] = 0
-        stats.accepted[rx.name] += 1
+        stats.accepted[name] += 1
         decoded = decode(data)
         stamp = self._stamp
         value = self._value
-        for role, convert in self._role_fns[frame_id]:
+        plausible_of = self._plausible
+        for role, convert, lo, hi in readings:
             v = convert(decoded)
             plausible = True
-            if role in self._ranges:
-                lo, hi = self._ranges[role]
-                plausible = v == v and lo - 1e-9 <= v <= hi + 1e-9
-            if role == "speed" and plausible and self._plausible["speed"]:
-                # a jump is judged against the last plausible sample; after an
-                # implausible one the check restarts from the next in-range sample
-                last_t = stamp["speed"]
-                if last_t != _NEVER and now > last_t:
-                    plausible = abs(v - value["speed"]) <= self._safety.max_speed_jump_accel * (now - last_t)
-            self._plausible[role] = plausible
+            if lo is not None:
+                plausible = lo <= v <= hi  # False for NaN
+                if plausible and role == "speed" and plausible_of["speed"]:
+                    # a jump is judged against the last plausible sample; after an
+                    # implausible one the check restarts from the next in-range sample
+                    last_t = stamp["speed"]
+                    if now > last_t > _NEVER:
+                        plausible = abs(v - value["speed"]) <= self._max_speed_step * (now - last_t)
+            plausible_of[role] = plausible
             value[role] = v
             stamp[role] = now
 
@@ -262,65 +277,76 @@ class Bridge:
             return self._value[role]
         return default
 
-    def _assess(self, now: float) -> tuple[Fault, dict[str, Any]]:
-        """Every fault flag of this cycle, and the named conditions behind them."""
-        faults = Fault(0)
-        inputs = self.config.inputs
+    def _assess(self, now: float) -> tuple[Fault, dict[str, Any], dict[str, Any]]:
+        """Every fault flag of this cycle, the named conditions behind them, and the usable role values."""
+        faults = 0
         safety = self._safety
+        stamp = self._stamp
+        plausible = self._plausible
+        value = self._value
+        fresh = {role: now - stamp[role] <= timeout for role, timeout in self._timeouts.items()}
+        usable = {role: value[role] for role, ok in fresh.items() if ok and plausible[role]}
         for role in self._required:
-            if not self._fresh(role, now):
-                faults |= ROLE_TIMEOUT_FLAG.get(role, Fault.IMPLAUSIBLE)
+            if not fresh[role]:
+                faults |= _ROLE_TIMEOUT_BITS.get(role, _IMPLAUSIBLE)
                 if role not in self._timed_out:
                     self._timed_out.add(role)
                     self.stats.timeouts[role] += 1
                     self._event(now, "fault", f"{role} timed out")
             else:
-                self._timed_out.discard(role)
-                if not self._plausible[role]:
-                    faults |= Fault.IMPLAUSIBLE
-        gear_name = self._get("gear", now, "invalid")
-        if "gear" in inputs and self._fresh("gear", now) and gear_name == "invalid":
-            faults |= Fault.IMPLAUSIBLE
-        if "speed_valid" in inputs and self._fresh("speed_valid", now) and not self._value["speed_valid"]:
-            faults |= Fault.IMPLAUSIBLE
-        if "imu_valid" in inputs and self._fresh("imu_valid", now) and not self._value["imu_valid"]:
-            faults |= Fault.IMPLAUSIBLE
-        if "direction" in inputs and self._fresh("direction", now):
-            direction = self._value["direction"]
+                if role in self._timed_out:
+                    self._timed_out.discard(role)
+                if not plausible[role]:
+                    faults |= _IMPLAUSIBLE
+        gear_name = usable.get("gear", "invalid")
+        if fresh.get("gear") and gear_name == "invalid":
+            faults |= _IMPLAUSIBLE
+        if fresh.get("speed_valid") and not value["speed_valid"]:
+            faults |= _IMPLAUSIBLE
+        if fresh.get("imu_valid") and not value["imu_valid"]:
+            faults |= _IMPLAUSIBLE
+        if fresh.get("direction"):
+            direction = value["direction"]
             if direction == "invalid":
-                faults |= Fault.IMPLAUSIBLE
+                faults |= _IMPLAUSIBLE
             elif safety.direction_check and (
                 (direction == "forward" and gear_name == "reverse")
                 or (direction == "reverse" and gear_name == "drive")
             ):
-                faults |= Fault.IMPLAUSIBLE
+                faults |= _IMPLAUSIBLE
+        rejects = self._rx_consecutive_rejects
+        limit = safety.e2e_error_limit
         for fid in self._guarded:
-            if self._rx_consecutive_rejects[fid] >= safety.e2e_error_limit:
-                faults |= Fault.E2E
-        brake_pressed = bool(self._get("brake_pressed", now, False))
-        brake_pedal = self._get("driver_brake_pedal", now, 0.0)
-        throttle_pedal = self._get("driver_throttle_pedal", now, 0.0)
-        disengage = bool(self._get("disengage_button", now, False))
-        driver_braking = brake_pressed or brake_pedal > safety.driver_brake_override_pct
-        override = driver_braking or throttle_pedal > safety.driver_throttle_override_pct or disengage
+            if rejects[fid] >= limit:
+                faults |= _E2E
+        driver_braking = bool(usable.get("brake_pressed", False)) or usable.get(
+            "driver_brake_pedal", 0.0
+        ) > safety.driver_brake_override_pct
+        override = (
+            driver_braking
+            or usable.get("driver_throttle_pedal", 0.0) > safety.driver_throttle_override_pct
+            or bool(usable.get("disengage_button", False))
+        )
         if override:
-            faults |= Fault.DRIVER_OVERRIDE
-        target_fresh = "target_speed" in inputs and self._fresh("target_speed", now)
-        direction_name = self._get("target_direction", now, "forward")
-        if target_fresh and self._fresh("gear", now):
+            faults |= _DRIVER_OVERRIDE
+        target_fresh = bool(fresh.get("target_speed"))
+        direction_name = usable.get("target_direction", "forward")
+        if target_fresh and fresh.get("gear"):
             wanted = "reverse" if direction_name == "reverse" else "drive"
             if gear_name != wanted:
-                faults |= Fault.GEAR_MISMATCH
+                faults |= _GEAR_MISMATCH
         if now - self._bus_error_at < BUS_ERROR_HOLD or self._bus_failed:
-            faults |= Fault.CAN_BUS
-        engage = bool(self._get("engage_request", now, False)) if target_fresh else False
-        return faults, {
+            faults |= _CAN_BUS
+        engage = bool(usable.get("engage_request", False)) if target_fresh else False
+        named = {
             "driver_braking": driver_braking,
             "override": override,
             "engage": engage,
+            "engage_fresh": bool(fresh.get("engage_request")),
             "gear": gear_name,
             "direction": direction_name,
         }
+        return Fault(faults), named, usable
 
     def step(self, now: float) -> list[can.Message]:
         """Run one control cycle at time ``now``; return the frames to send now."""
@@ -336,10 +362,10 @@ class Bridge:
         self._last_step = now
         cycle = self.stats.cycles
         self.stats.cycles += 1
-        faults, named = self._assess(now)
+        faults, named, usable = self._assess(now)
         engage = named["engage"]
         edge = engage and self._engage_prev is False
-        if "engage_request" in self.config.inputs and self._fresh("engage_request", now):
+        if named["engage_fresh"]:
             self._engage_prev = engage
         previous = self.state
         conditions = Conditions(
@@ -354,14 +380,14 @@ class Bridge:
         state = next_state(previous, conditions)
         if state == DbwState.ENGAGED and previous != DbwState.ENGAGED:
             self._on_engage(now)
-        speed = self._get("speed", now, math.nan)
-        pitch = self._get("pitch", now, 0.0)
-        target_speed = self._get("target_speed", now, 0.0)
-        target_accel = self._get("target_accel", now, 0.0)
+        speed = usable.get("speed", math.nan)
+        pitch = usable.get("pitch", 0.0)
+        target_speed = usable.get("target_speed", 0.0)
+        target_accel = usable.get("target_accel", 0.0)
         command: LonCommand | None = None
         if state == DbwState.ENGAGED:
             try:
-                command = self._control(now, dt, named, speed, pitch, target_speed, target_accel)
+                command = self._control(usable, dt, named, speed, pitch, target_speed, target_accel)
             except Exception as error:
                 self.stats.internal_errors += 1
                 faults |= Fault.INTERNAL
@@ -418,7 +444,7 @@ class Bridge:
 
     def _control(
         self,
-        now: float,
+        usable: dict[str, Any],
         dt: float,
         named: dict[str, Any],
         speed: float,
@@ -429,11 +455,11 @@ class Bridge:
         if self.controller is None:
             raise RuntimeError("no controller configured")
         gear = _GEARS.get(named["gear"], Gear.INVALID)
-        stop = self._get("stop_distance", now, math.inf)
+        stop = usable.get("stop_distance", math.inf)
         if stop >= self._no_stop_at - 1e-9:
             stop = math.inf
         direction = Direction.REVERSE if named["direction"] == "reverse" else Direction.FORWARD
-        state = LonState(speed_mps=speed, gear=gear, pitch_rad=pitch, accel_mps2=self._get("long_accel", now, None))
+        state = LonState(speed_mps=speed, gear=gear, pitch_rad=pitch, accel_mps2=usable.get("long_accel"))
         target = LonTarget(
             speed_mps=target_speed, accel_mps2=target_accel, stop_distance_m=stop, direction=direction
         )
