@@ -70,7 +70,7 @@ class LonControllerConf:
     full_stop_path_remain_gain: float = param(0.3, "[m]", "added to max_path_remain_when_stopped while in a full stop (hysteresis)",
                                               minimum=0.0)
     max_abs_speed_when_stopped: float = param(0.2, "[m/s]", "a target speed at or below this counts as stopped", minimum=0.0)
-    standstill_acceleration: float = param(-0.3, "[m/s^2]", "at a full stop the acceleration command is at most this",
+    standstill_acceleration: float = param(-0.3, "[m/s^2]", "at a full stop the acceleration command is at most this; the command reported during standstill",
                                            maximum=0.0)
 
     # standstill hold and launch
@@ -110,6 +110,9 @@ class LonControllerConf:
 
     def __post_init__(self) -> None:
         check_ranges(self)
+        for name in ("standstill_acceleration", "safe_acceleration"):
+            if getattr(self, name) < self.min_acc:
+                raise ValueError(f"{name}: {getattr(self, name)} is below min_acc {self.min_acc}")
         if self.pedal_switch_hysteresis > self.pedal_switch_band:
             raise ValueError(
                 f"pedal_switch_hysteresis: {self.pedal_switch_hysteresis} must not exceed "

@@ -369,7 +369,7 @@ class LonController:
             # the hold is not a pedal decision: leave the launch free of the dwell time
             self._pedal = PedalMode.BRAKE
             self._pedal_time = math.inf
-            accel_cmd = conf.standstill_acceleration if accel_stop > conf.standstill_acceleration else accel_stop
+            accel_cmd = conf.standstill_acceleration
             coast = calibration_value = 0.0
             throttle = 0.0
             brake = conf.standstill_brake_pct

@@ -64,6 +64,7 @@ def test_from_mapping_overrides_and_merges_nested_pid() -> None:
         ({"switch_speed": {"a": 1}}, "control.switch_speed: expected a value"),
         ({"high_speed_pid_conf": {"ki": -0.1}}, "control.high_speed_pid_conf.ki: -0.1 is below"),
         ({"pedal_switch_hysteresis": 1.0}, "control.pedal_switch_hysteresis: 1.0 must not exceed"),
+        ({"min_acc": -1.0}, "control.safe_acceleration: -2.0 is below min_acc -1.0"),
         ({"standstill_brake_pct": 120}, "control.standstill_brake_pct: 120.0 is above the maximum 100.0"),
     ],
 )

@@ -259,9 +259,9 @@ def test_jerk_limit_and_bumpless_engagement_from_measured_acceleration() -> None
 
 
 def test_acceleration_limits() -> None:
-    ctl = controller(max_acc=1.0, min_acc=-1.0)
+    ctl = controller(max_acc=1.0, min_acc=-1.0, safe_acceleration=-1.0)
     assert ctl.compute(LonState(5.0), LonTarget(9.0), DT).acceleration_cmd == pytest.approx(1.0)
-    ctl = controller(max_acc=1.0, min_acc=-1.0)
+    ctl = controller(max_acc=1.0, min_acc=-1.0, safe_acceleration=-1.0)
     cmd = ctl.compute(LonState(5.0), LonTarget(1.0), DT)
     assert cmd.acceleration_cmd == pytest.approx(-1.0) and cmd.debug.acc_limit_active
 
