@@ -30,7 +30,6 @@ resets so that the next good step starts bumpless.
 from __future__ import annotations
 
 import dataclasses
-import logging
 import math
 from enum import IntEnum
 
@@ -40,8 +39,6 @@ from dbw_bridge.control.filters import DigitalFilter, lpf_coefficients
 from dbw_bridge.control.pid import PID
 from dbw_bridge.control.types import (Direction, Gear, LonCommand, LonDebug, LonState,
                                       LonTarget, ProfileTarget)
-
-log = logging.getLogger(__name__)
 
 GRAVITY = 9.80665
 """Standard gravity [m/s^2]."""
