@@ -133,6 +133,7 @@ class Daemon:
         self._limit_tx_error = RateLimiter(1.0)
         self._limit_open = RateLimiter(1.0)
         self._limit_drop = RateLimiter(1.0)
+        self._limit_loop = RateLimiter(10.0)
         self._reported_drops = 0
         self._rate_mark = (0.0, 0)  # (time, rx_frames) at the last report
         self._frames_per_s = 0.0
@@ -216,8 +217,12 @@ class Daemon:
             _close(bus)
         if self._status is not None:
             self._status.clear()
+        stats = self.stats
         log.info(
-            "stopped after %d cycles", self.stats.cycles,
+            "stopped after %d cycles: rx %d (%d dropped, %d errors), tx %d (%d errors, %d not sent), "
+            "%d overruns, %d bus opens",
+            stats.cycles, stats.rx_frames, stats.rx_dropped, stats.rx_errors, stats.tx_frames, stats.tx_errors,
+            stats.tx_not_sent, stats.overruns, stats.bus_opens,
             extra={"daemon": self.stats.as_dict(), "bridge": self.bridge.stats.as_dict()},
         )
 
@@ -249,8 +254,7 @@ class Daemon:
         self._log(logging.INFO, "bus open: %s", getattr(bus, "channel_info", bus))
 
     def _schedule_reopen(self, now: float) -> None:
-        if now - self._bus_up_since >= self.options.backoff_max:
-            self._backoff = self.options.backoff_initial  # it worked for a while: start over
+        """The next open attempt: 0.1 s after the first failure, doubling up to 5 s (by default)."""
         self._next_open = now + self._backoff
         self._backoff = min(2 * self._backoff, self.options.backoff_max)
 
@@ -261,6 +265,8 @@ class Daemon:
             self._reopen_requested = False
         if bus is not None:
             _close(bus)
+        if now - self._bus_up_since >= self.options.backoff_max:
+            self._backoff = self.options.backoff_initial  # it worked for a while: start over
         self._schedule_reopen(now)
 
     def _rx_main(self) -> None:
@@ -269,7 +275,8 @@ class Daemon:
             try:
                 self._rx_once()
             except Exception:  # a bug in the loop itself: report it, keep receiving
-                self._log(logging.ERROR, "receive loop error (continuing)", exc_info=True)
+                if self._limit_loop.allow(self.clock.monotonic()) is not None:
+                    self._log(logging.ERROR, "receive loop error (continuing)", exc_info=True)
                 self._stopping.wait(self.options.rx_timeout)
 
     def _rx_once(self) -> None:
@@ -298,7 +305,7 @@ class Daemon:
                           error, self._next_open - now, _held(held))
             return
         if msg is None:
-            if bus.state is can.BusState.ERROR:
+            if _bus_off(bus):
                 now = clock.monotonic()
                 self.stats.bus_offs += 1
                 self._bus_events.append((_BUS_ERROR, now))
@@ -525,6 +532,14 @@ def shutdown_frames(bridge: Bridge, now: float) -> list[can.Message]:
             values = {"command": 0.0}
         frames.append(tx.frame(values, now))
     return frames
+
+
+def _bus_off(bus: can.BusABC) -> bool:
+    """Whether the interface reports bus-off (interfaces that cannot tell say ACTIVE)."""
+    try:
+        return bus.state is can.BusState.ERROR
+    except Exception:  # an interface whose state query fails: treat as unknown, not as bus-off
+        return False
 
 
 def _fault_names(faults: Fault) -> str:

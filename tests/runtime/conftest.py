@@ -7,7 +7,6 @@ import signal
 import threading
 import uuid
 from collections.abc import Callable, Iterator
-from pathlib import Path
 
 import can
 import pytest
@@ -16,10 +15,8 @@ from dbw_bridge.bridge import Bridge
 from dbw_bridge.config import BridgeConfig, load_config
 from dbw_bridge.runtime import Daemon, DaemonOptions, make_bus_factory, receive_filters
 from dbw_bridge.runtime.scripted import ScriptedVehicle
-from runtime_helpers import FAST, Running
+from runtime_helpers import FAST, REFERENCE_CONFIG, Running
 
-REPO = Path(__file__).resolve().parents[2]
-REFERENCE_CONFIG = REPO / "configs" / "reference.yaml"
 
 @pytest.fixture(scope="session")
 def reference_config() -> BridgeConfig:

@@ -6,10 +6,14 @@ import dataclasses
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from dbw_bridge.runtime import Daemon, DaemonOptions
 from dbw_bridge.runtime.scripted import ScriptedVehicle
+
+REPO = Path(__file__).resolve().parents[2]
+REFERENCE_CONFIG = REPO / "configs" / "reference.yaml"
 
 #: Short reopen delays so that a recovery fits in a short test.
 FAST = DaemonOptions(backoff_initial=0.05, backoff_max=0.2, stats_interval=0.0)

@@ -228,3 +228,20 @@ def test_shutdown_from_another_thread_waits_for_run(virtual_factory, listener, s
     time.sleep(0.05)
     assert listener.frames("DBW_STATUS")[-1][1]["DBW_STATE"] == DbwState.OFF
     running.stop()
+
+
+def test_reopen_backoff_doubles_up_to_the_maximum(channel, reference_config, start_daemon) -> None:
+    attempts: list[float] = []
+
+    def factory() -> can.BusABC:
+        attempts.append(time.monotonic())
+        raise can.CanInitializationError("interface down (test)")
+
+    options = DaemonOptions(backoff_initial=0.04, backoff_max=0.16, stats_interval=0)
+    running = start_daemon(factory, options=options)
+    assert wait_until(lambda: len(attempts) >= 6, 1.5)
+    running.stop()
+    gaps = [b - a for a, b in zip(attempts, attempts[1:])][:5]
+    for gap, expected in zip(gaps, (0.04, 0.08, 0.16, 0.16, 0.16)):
+        assert expected - 0.005 <= gap <= expected + 0.06, gaps
+    assert running.daemon.bridge.stats.bus_errors >= 6  # every failed open keeps the fault raised

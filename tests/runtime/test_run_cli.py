@@ -11,7 +11,7 @@ import time
 
 import can
 import pytest
-from conftest import REFERENCE_CONFIG
+from paths import REFERENCE_CONFIG
 
 import dbw_bridge.cli.run as run_cli
 from dbw_bridge.cli import main
