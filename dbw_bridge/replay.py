@@ -51,7 +51,7 @@ from dbw_bridge.control.types import LonDebug
 from dbw_bridge.e2e import E2EStatus
 from dbw_bridge.fileio import atomic_write
 from dbw_bridge.inputs import build_rx_messages
-from dbw_bridge.safety import Fault
+from dbw_bridge.safety import DbwState, Fault
 
 log = logging.getLogger(__name__)
 
@@ -204,12 +204,13 @@ _DEBUG_FIELDS = tuple(f.name for f in fields(LonDebug))
 def cycle_columns(config: BridgeConfig) -> tuple[str, ...]:
     """Header of the per-cycle ``signals.csv``.
 
-    ``time``, ``state``, ``faults`` (DBW_STATUS.FAULT_FLAGS as an int) and
-    ``fault_names`` (``|``-separated); ``in_<role>``: the last decoded value of
-    every configured role in SI units (empty before its first frame, whether
-    fresh or not; flags as ``True``/``False``, enums as the bridge's names); ``speed`` .. ``target_accel``: what the cycle used (fresh and
+    ``time`` (6 decimals), ``state``, ``faults`` (DBW_STATUS.FAULT_FLAGS as an
+    int) and ``fault_names`` (``|``-separated); ``in_<role>``: the last decoded
+    value of every configured role in SI units, fresh or not (empty before
+    its first frame; flags 0/1, enums as the bridge's names); ``speed`` .. ``target_accel``: what the cycle used (fresh and
     plausible, else the bridge's default); ``cmd_*``: the pedal command after
     the envelope; ``dbg_*``: the controller's LonDebug (empty when it did not run).
+    Numbers have 9 significant digits (``%.9g``), flags are 0/1.
     """
     return (
         ("time", "state", "faults", "fault_names")
@@ -229,6 +230,20 @@ def decode_columns(config: BridgeConfig) -> tuple[str, ...]:
     a rejected frame leaves all of them empty.
     """
     return ("timestamp", "channel", "message", "e2e") + tuple(config.inputs)
+
+
+def _role_format(cfg: Any) -> str:
+    """``%`` format of one role's value: enum names as text, flags as 0/1, quantities as %.9g."""
+    if cfg.values is not None:
+        return "%s"
+    if cfg.si_unit == "" and cfg.values is None:
+        return "%d"
+    return "%.9g"
+
+
+_DEBUG_FORMATS = tuple(
+    {"float": "%.9g", "bool": "%d", "int": "%d"}.get(str(f.type), "%s") for f in fields(LonDebug)
+)
 
 
 def _fault_text(faults: int, cache: dict[int, str]) -> str:
@@ -549,31 +564,36 @@ class _ReplayLoop(_Loop):
                 progress(n, ts)
 
     def _row_maker(self) -> Callable[[CycleRecord], str]:
+        """One ``%``-format per row, floats as ``%.9g`` (precomputed: formatting is the cost)."""
         values = self.bridge._value  # the last decoded value of each role (read only)
         roles = self._roles
-        all_roles = itemgetter(*roles) if len(roles) > 1 else None
+        all_roles = itemgetter(*roles) if len(roles) > 1 else (lambda v: (v[roles[0]],))
+        role_fmts = [(r, _role_format(self.config.inputs[r])) for r in roles]
+        role_fmt = ",".join(f for _, f in role_fmts)
         debug_of = attrgetter(*_DEBUG_FIELDS)
+        debug_fmt = ",".join(_DEBUG_FORMATS)
         no_debug = "," * (len(_DEBUG_FIELDS) - 1)
+        head_fmt = "%.6f,%s,%s,"
+        body_fmt = ",%.9g,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%d,%.9g,"
+        full_fmt = head_fmt + role_fmt + body_fmt + debug_fmt + "\n"
+        bare_fmt = head_fmt + role_fmt + body_fmt + no_debug + "\n"
         fault_cache: dict[int, str] = {}
-        state_names: dict[Any, str] = {}
-        join = ",".join
+        state_names = {state: state.name for state in DbwState}
+        n_roles = len(roles)
 
         def row(record: CycleRecord) -> str:
-            state = record.state
-            name = state_names.get(state)
-            if name is None:
-                name = state_names[state] = state.name
-            if all_roles is not None and len(values) >= len(roles):
-                inputs = join(map(str, all_roles(values)))
-            else:
-                inputs = join([str(values.get(r, "")) for r in roles])
             cmd = record.command
+            head = (record.time, state_names[record.state], _fault_text(int(record.faults), fault_cache))
+            tail = (record.speed, record.gear, record.pitch, record.target_speed, record.target_accel,
+                    cmd.throttle_pct, cmd.brake_pct, cmd.enable, cmd.accel_cmd)
+            if len(values) < n_roles:  # some role not received yet: the slow, general path
+                inputs = ",".join([fmt % values[r] if r in values else "" for r, fmt in role_fmts])
+                debug = no_debug if record.debug is None else debug_fmt % debug_of(record.debug)
+                return ("%.6f,%s,%s," % head) + inputs + (body_fmt % tail) + debug + "\n"
             debug = record.debug
-            dbg = no_debug if debug is None else join(map(str, debug_of(debug)))
-            return (f"{record.time!r},{name},{_fault_text(int(record.faults), fault_cache)},{inputs},"
-                    f"{record.speed!r},{record.gear},{record.pitch!r},{record.target_speed!r},"
-                    f"{record.target_accel!r},{cmd.throttle_pct!r},{cmd.brake_pct!r},"
-                    f"{cmd.enable},{cmd.accel_cmd!r},{dbg}\n")
+            if debug is None:
+                return bare_fmt % (head + all_roles(values) + tail)
+            return full_fmt % (head + all_roles(values) + tail + debug_of(debug))
 
         return row
 

@@ -90,7 +90,7 @@ def test_cycles_tick_at_the_period_in_log_time_before_the_frame(config, tmp_path
     frames = [frame(0.0, 36.0), frame(0.005, 36.0), frame(0.02, 72.0), frame(0.0351, 72.0)]
     replay([], config, tmp_path, ReplayOptions(), frames=frames)
     rows = _rows(tmp_path / "signals.csv")
-    assert [r["time"] for r in rows] == ["0.0", "0.01", "0.02", "0.03"]
+    assert [r["time"] for r in rows] == ["0.000000", "0.010000", "0.020000", "0.030000"]
     # cycle 0 ran before the frame at 0.0; cycle 0.02 before the 72 km/h frame at 0.02
     assert rows[0]["in_speed"] == ""
     assert [float(r["in_speed"]) for r in rows[1:]] == pytest.approx([10.0, 10.0, 20.0])
@@ -138,7 +138,7 @@ def test_channel_and_time_window_selection(config, ref_log, tmp_path):
     assert window["log_time"]["first"] >= 1002.0 and window["log_time"]["last"] <= 1003.5
     assert window["cycles"] == 151  # 1002.00 .. 1003.50, the last before the frame at 1003.5
     rows = _rows(tmp_path / "win" / "signals.csv")
-    assert rows[0]["time"] == "1002.0" and rows[-1]["time"] == "1003.5"
+    assert rows[0]["time"] == "1002.000000" and rows[-1]["time"] == "1003.500000"
 
 
 def test_decode_only_writes_one_row_per_frame_of_a_configured_message(config, ref_log, tmp_path):

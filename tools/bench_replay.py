@@ -1,0 +1,185 @@
+"""Benchmark ``dbw-bridge replay`` on a generated reference-vehicle log.
+
+The log (tools/bench_replay_gen.py) is the reference vehicle at about 50 % load
+of a 500 kbit/s bus: 2,000 frames/s, 350 of them the configured messages and
+82.5 % ids the config does not use; one simulated hour by default. Contenders
+run side by side in this one process, each ``--repeat`` times interleaved, and
+the best run counts (the machine is shared; the best run is the least disturbed):
+
+decode-only
+  ours:  ``replay(decode_only=True)``: E2E check + roles into signals.csv
+  naive: python-can ``LogReader`` + cantools ``decode_message`` on every frame the
+         DBC knows (no E2E, no output: generous to it)
+full replay
+  ours:  ``replay()``: decode, E2E, supervisor, controller at 100 Hz of log time,
+         commands.log and signals.csv written
+  core:  the Bridge alone (``on_raw`` + ``step`` on frames read beforehand, no I/O):
+         the bound the core puts on any shell
+
+Rates are log lines (all frames of the log) per second of wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools"))
+
+from bench_replay_gen import generate_reference_log  # noqa: E402
+
+from dbw_bridge.bridge import Bridge  # noqa: E402
+from dbw_bridge.canlog import CandumpReader  # noqa: E402
+from dbw_bridge.config import load_config  # noqa: E402
+from dbw_bridge.replay import ReplayOptions, replay  # noqa: E402
+
+CONFIG = ROOT / "configs" / "reference.yaml"
+GOAL_DECODE_RATIO = 4.0
+GOAL_FULL_RATE = 250_000.0
+
+
+def naive_decode(path: Path) -> int:
+    """The obvious pipeline: python-can's LogReader, cantools decode of every known frame."""
+    import can
+    import cantools
+
+    db = cantools.database.load_file(str(ROOT / "dbc" / "dbw_reference.dbc"))
+    known = {m.frame_id for m in db.messages}
+    decode = db.decode_message
+    n = 0
+    for msg in can.LogReader(str(path)):
+        if msg.arbitration_id in known:
+            decode(msg.arbitration_id, msg.data)
+            n += 1
+    return n
+
+
+def core_only(frames: list, period: float) -> tuple[float, float, int]:
+    """Bridge.on_raw and Bridge.step alone; (seconds in on_raw, seconds in step, cycles)."""
+    config = load_config(CONFIG)
+    bridge = Bridge(config)
+    on_raw, step = bridge.on_raw, bridge.step
+    clock = time.perf_counter
+    t0 = frames[0][0]
+    k, next_t = 0, t0
+    in_raw = in_step = 0.0
+    batch: list = []
+    for frame in frames:
+        if next_t <= frame[0]:
+            start = clock()
+            for ts, _, cid, data in batch:
+                on_raw(cid, data, ts)
+            middle = clock()
+            while next_t <= frame[0]:
+                step(next_t)
+                k += 1
+                next_t = round(t0 + k * period, 6)
+            in_raw += middle - start
+            in_step += clock() - middle
+            batch.clear()
+        batch.append(frame)
+    return in_raw, in_step, k
+
+
+def _best(fn: Callable[[], object], repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def _rss_of_run(log: Path, out: Path) -> float:
+    """Peak RSS [MiB] of a fresh process doing the full replay of ``log``."""
+    code = (
+        "import resource, sys; from dbw_bridge.config import load_config; "
+        "from dbw_bridge.replay import replay; "
+        f"replay([{str(log)!r}], load_config({str(CONFIG)!r}), {str(out)!r}); "
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    return int(result.stdout.split()[-1]) / 1024
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--minutes", type=float, default=60.0, help="simulated minutes of log (default: 60)")
+    parser.add_argument("--repeat", type=int, default=1, help="runs per contender; the best counts")
+    parser.add_argument("--no-memory", action="store_true", help="skip the memory-vs-length check")
+    parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    args = parser.parse_args(argv)
+
+    config = load_config(CONFIG)
+    with tempfile.TemporaryDirectory(prefix="bench_replay.") as tmp_text:
+        tmp = Path(tmp_text)
+        log = tmp / "reference.log"
+        start = time.perf_counter()
+        info = generate_reference_log(log, args.minutes * 60.0)
+        print(f"log: {info.frames:,} frames, {info.seconds:,.0f} s of bus "
+              f"({info.frames / info.seconds:,.0f} frames/s, {1 - info.reference_frames / info.frames:.1%} "
+              f"unused ids), {log.stat().st_size / 2**20:,.0f} MiB, generated in {time.perf_counter() - start:.1f} s")
+        lines = info.frames
+        figures: dict[str, float] = {}
+
+        print("\n== decode-only ==")
+        ours = _best(lambda: replay([log], config, tmp / "dec", ReplayOptions(decode_only=True)), args.repeat)
+        naive = _best(lambda: naive_decode(log), args.repeat)
+        figures["decode_ours"] = lines / ours
+        figures["decode_naive"] = lines / naive
+        figures["decode_ratio"] = naive / ours
+        print(f"  ours  replay --decode-only        {lines / ours:>12,.0f} frames/s  ({ours:.2f} s)")
+        print(f"  naive LogReader + decode_message  {lines / naive:>12,.0f} frames/s  ({naive:.2f} s)")
+        print(f"  ratio ours/naive                  {naive / ours:>12.2f} x   (goal >= {GOAL_DECODE_RATIO:g} x)")
+
+        print("\n== full replay ==")
+        full = _best(lambda: replay([log], config, tmp / "full"), args.repeat)
+        summary = json.loads((tmp / "full" / "summary.json").read_text())
+        with CandumpReader(log) as reader:
+            frames = list(reader.iter_raw(ids={m.frame_id for m in config.messages.values()}))
+        read = _best(lambda: sum(1 for _ in CandumpReader(log).iter_raw(
+            ids={m.frame_id for m in config.messages.values()})), args.repeat)
+        in_raw, in_step, cycles = core_only(frames, config.cycle_time)
+        core = in_raw + in_step
+        figures.update({
+            "full_ours": lines / full,
+            "full_goal_ratio": lines / full / GOAL_FULL_RATE,
+            "core_only": lines / core,
+            "on_raw_us": in_raw / len(frames) * 1e6,
+            "step_us": in_step / cycles * 1e6,
+            "read_only": lines / read,
+        })
+        print(f"  ours  replay                      {lines / full:>12,.0f} frames/s  ({full:.2f} s; "
+              f"{summary['cycles']:,} cycles, final state {summary['final_state']})")
+        print(f"        = {lines / full / (lines / info.seconds):,.0f} s of bus per second of replay; "
+              f"{lines / full / GOAL_FULL_RATE:.2f} x the goal of {GOAL_FULL_RATE:,.0f} frames/s")
+        print(f"  read  iter_raw(ids=...) only      {lines / read:>12,.0f} frames/s  ({read:.2f} s)")
+        print(f"  core  Bridge.on_raw + step only   {lines / core:>12,.0f} frames/s  ({core:.2f} s)")
+        print(f"        on_raw {in_raw / len(frames) * 1e6:.2f} us/frame x {len(frames):,} frames, "
+              f"step {in_step / cycles * 1e6:.2f} us/cycle x {cycles:,} cycles")
+        print(f"        core share of ours: {core / full:.0%}")
+        del frames
+
+        if not args.no_memory:
+            print("\n== memory (peak RSS of a fresh process, full replay) ==")
+            short = tmp / "short.log"
+            generate_reference_log(short, args.minutes * 60.0 / 4)
+            small = _rss_of_run(short, tmp / "m1")
+            big = _rss_of_run(log, tmp / "m2")
+            figures.update({"rss_quarter_mib": small, "rss_full_mib": big})
+            print(f"  {args.minutes / 4:g} min log: {small:.0f} MiB;  {args.minutes:g} min log: {big:.0f} MiB")
+        if args.json:
+            args.json.write_text(json.dumps(figures, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
