@@ -24,8 +24,8 @@ number of hex digits, or anything after the frame all raise
 expected.
 
 A remote frame carries no payload; its :attr:`Frame.data` is ``bytes(n)``
-(zeros) so that ``len(data)`` is the requested length (DLC). The timestamp in
-the parentheses may be any finite number; candump writes ``%010lu.%06lu``.
+(zeros) so that ``len(data)`` is the requested length (DLC). The timestamp is
+digits with at most one ``.`` in parentheses (candump writes ``%010lu.%06lu``).
 """
 
 from __future__ import annotations
@@ -149,7 +149,7 @@ class _Bad(Exception):
 
 _new_frame = tuple.__new__
 _HEXSET = frozenset("0123456789ABCDEFabcdef")
-_TS_LIMIT = 1e15  # seconds; also keeps nan and inf out of the fast path
+_TS_CHARS = b"(0123456789."  # stripped from the left of "(ts)": exactly ")" must remain
 
 
 def _hex_data(text: str, what: str) -> bytes:
@@ -232,6 +232,8 @@ def _parse_line(line: str) -> Frame | None:
     if len(fields) != 3:
         raise _Bad(f"expected '(timestamp) channel id#data', got {len(fields)} fields: {line.strip()!r}")
     ts_text, channel, token = fields
+    if not channel.isprintable():
+        raise _Bad(f"expected a channel name of printable characters, got {channel!r}")
     if len(ts_text) < 3 or ts_text[0] != "(" or ts_text[-1] != ")" or \
             ts_text[1:-1].strip("0123456789.") or ts_text.count(".") > 1:
         raise _Bad(f"expected a timestamp like '(1436509052.249713)', got {ts_text!r}")
@@ -312,7 +314,10 @@ class CandumpReader:
     def _channel(self, raw: bytes) -> str:
         channel = self._channels.get(raw)
         if channel is None:
-            channel = self._channels[raw] = raw.decode("ascii")
+            channel = raw.decode("ascii")
+            if not channel.isprintable():
+                raise ValueError(f"channel {channel!r} has control characters")
+            self._channels[raw] = channel
         return channel
 
     def _finish(self) -> None:
@@ -349,33 +354,34 @@ class CandumpReader:
         # else, or anything odd, goes to _slow() and its precise errors.
         new, frame_cls, unhex = _new_frame, Frame, binascii.unhexlify
         channels, std_ids, ext_ids = self._channels, self._std_ids, self._ext_ids
-        slow, learn = self._slow, self._learn_id
+        slow, learn, ts_chars = self._slow, self._learn_id, _TS_CHARS
         for number, line in enumerate(self._lines(), 1):
             try:
                 ts, ch, token = line.split()
-                if ts[0] == 40 and ts[-1] == 41:  # '(' ... ')'
+                # Only digits and '.' inside the parentheses (float() alone would take
+                # "1_0", "+1", "1e3", "nan"); a second '(' makes float() fail.
+                if ts[0] == 40 and ts.lstrip(ts_chars) == b")":
                     timestamp = float(ts[1:-1])
-                    if -_TS_LIMIT < timestamp < _TS_LIMIT:  # keeps nan and inf out
-                        channel = channels.get(ch) or self._channel(ch)
-                        can_id = std_ids.get(token[:4])
-                        if can_id is None and token[3] == 35:
-                            can_id = learn(token[:4])
+                    channel = channels.get(ch) or self._channel(ch)
+                    can_id = std_ids.get(token[:4])
+                    if can_id is None and token[3] == 35:
+                        can_id = learn(token[:4])
+                    if can_id is not None:
+                        data = unhex(token[4:])
+                        if len(data) <= 8:
+                            yield new(frame_cls, (timestamp, channel, can_id, data,
+                                                  False, False, False, False, False, False))
+                            continue
+                    else:
+                        can_id = ext_ids.get(token[:9])
+                        if can_id is None:
+                            can_id = learn(token[:9])
                         if can_id is not None:
-                            data = unhex(token[4:])
+                            data = unhex(token[9:])
                             if len(data) <= 8:
                                 yield new(frame_cls, (timestamp, channel, can_id, data,
-                                                      False, False, False, False, False, False))
+                                                      True, False, False, False, False, False))
                                 continue
-                        else:
-                            can_id = ext_ids.get(token[:9])
-                            if can_id is None:
-                                can_id = learn(token[:9])
-                            if can_id is not None:
-                                data = unhex(token[9:])
-                                if len(data) <= 8:
-                                    yield new(frame_cls, (timestamp, channel, can_id, data,
-                                                          True, False, False, False, False, False))
-                                    continue
             except (ValueError, IndexError, binascii.Error):
                 pass
             frame = slow(line, number)
@@ -415,34 +421,33 @@ class CandumpReader:
                 wanted.update((text.encode(), text.lower().encode()))
         unhex = binascii.unhexlify
         channels, std_ids, ext_ids = self._channels, self._std_ids, self._ext_ids
-        learn = self._learn_id
+        learn, ts_chars = self._learn_id, _TS_CHARS
         for number, line in enumerate(self._lines(), 1):
             try:
                 ts, ch, token = line.split()
                 if wanted is not None and token[:4] not in wanted and (
                         not any_ext or token[:9] not in wanted):
                     continue
-                if ts[0] == 40 and ts[-1] == 41:
+                if ts[0] == 40 and ts.lstrip(ts_chars) == b")":
                     timestamp = float(ts[1:-1])
-                    if -_TS_LIMIT < timestamp < _TS_LIMIT:
-                        channel = channels.get(ch) or self._channel(ch)
-                        can_id = std_ids.get(token[:4])
-                        if can_id is None and token[3] == 35:
-                            can_id = learn(token[:4])
+                    channel = channels.get(ch) or self._channel(ch)
+                    can_id = std_ids.get(token[:4])
+                    if can_id is None and token[3] == 35:
+                        can_id = learn(token[:4])
+                    if can_id is not None:
+                        data = unhex(token[4:])
+                        if len(data) <= 8:
+                            yield timestamp, channel, can_id, data
+                            continue
+                    else:
+                        can_id = ext_ids.get(token[:9])
+                        if can_id is None:
+                            can_id = learn(token[:9])
                         if can_id is not None:
-                            data = unhex(token[4:])
+                            data = unhex(token[9:])
                             if len(data) <= 8:
-                                yield timestamp, channel, can_id, data
+                                yield timestamp, channel, can_id | CAN_EFF_FLAG, data
                                 continue
-                        else:
-                            can_id = ext_ids.get(token[:9])
-                            if can_id is None:
-                                can_id = learn(token[:9])
-                            if can_id is not None:
-                                data = unhex(token[9:])
-                                if len(data) <= 8:
-                                    yield timestamp, channel, can_id | CAN_EFF_FLAG, data
-                                    continue
             except (ValueError, IndexError, binascii.Error):
                 pass
             frame = self._slow(line, number)

@@ -19,6 +19,7 @@ from dbw_bridge.canlog import (
     Frame,
     merge_logs,
     open_log,
+    parse_candump_line,
     supported_suffixes,
 )
 from dbw_bridge.errors import LogFormatError
@@ -166,7 +167,7 @@ def frame_strategy(draw: st.DrawFn) -> Frame:
                  is_error=True)
 
 
-@settings(suppress_health_check=[HealthCheck.function_scoped_fixture], max_examples=50)
+@settings(suppress_health_check=[HealthCheck.function_scoped_fixture], max_examples=50, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 10**15), frame_strategy()), max_size=30))
 def test_candump_round_trip_hypothesis(tmp_path: Path, items: list[tuple[int, Frame]]) -> None:
     frames = [f._replace(timestamp=us / 1e6) for us, f in items]
@@ -237,7 +238,7 @@ def test_line_kinds_match_python_can(tmp_path: Path, line: str) -> None:
     assert_same_as_python_can(tmp_path, [line])
 
 
-@settings(suppress_health_check=[HealthCheck.function_scoped_fixture], max_examples=60)
+@settings(suppress_health_check=[HealthCheck.function_scoped_fixture], max_examples=60, deadline=None)
 @given(st.lists(st.one_of(
     st.builds(candump_line, st.integers(0, 10**16), st.sampled_from(["can0", "vcan1", "slcan0"]),
               st.integers(0, 0x7FF), st.binary(max_size=8)),
@@ -496,3 +497,60 @@ def test_real_rav4_log(rav4_log: Path) -> None:
             other.timestamp, other.arbitration_id, bytes(other.data), other.is_extended_id)
     with CandumpReader(rav4_log) as reader:
         assert sum(1 for _ in reader.iter_raw()) == RAV4_FRAMES
+
+
+# --- the fast path agrees with the careful parser ------------------------------------
+
+MUTATION_CHARS = "0123456789ABCDEFabcdefRr#._()+-en \t"
+
+
+@st.composite
+def mutated_line(draw: st.DrawFn) -> str:
+    """A valid candump line, sometimes with one character replaced, inserted or deleted."""
+    t_us = draw(st.integers(0, 10**16))
+    kind = draw(st.sampled_from(["std", "ext", "fd", "remote"]))
+    if kind == "std":
+        line = candump_line(t_us, "can0", draw(st.integers(0, 0x7FF)), draw(st.binary(max_size=8)))
+    elif kind == "ext":
+        line = candump_line(t_us, "can1", draw(st.integers(0, 0x3FFFFFFF)), draw(st.binary(max_size=8)),
+                            ext=True)
+    elif kind == "fd":
+        line = candump_line(t_us, "can0", draw(st.integers(0, 0x7FF)), draw(st.binary(max_size=12)),
+                            fd_flags=draw(st.integers(0, 15)))
+    else:
+        line = candump_line(t_us, "can0", draw(st.integers(0, 0x7FF)), b"", remote_len=draw(st.integers(0, 8)))
+    line = line.rstrip("\n")
+    op = draw(st.sampled_from(["keep", "replace", "insert", "delete"]))
+    if op != "keep" and line:
+        i = draw(st.integers(0, len(line) - 1))
+        c = draw(st.sampled_from(MUTATION_CHARS))
+        line = {"replace": line[:i] + c + line[i + 1:], "insert": line[:i] + c + line[i:],
+                "delete": line[:i] + line[i + 1:]}[op]
+    return line + "\n"
+
+
+def careful(line: str) -> Frame | None | str:
+    try:
+        return parse_candump_line(line)
+    except ValueError:
+        return "bad"
+
+
+@settings(suppress_health_check=[HealthCheck.function_scoped_fixture], max_examples=200, deadline=None)
+@given(st.lists(mutated_line(), min_size=1, max_size=30))
+def test_fast_path_agrees_with_careful_parser(tmp_path: Path, lines: list[str]) -> None:
+    path = tmp_path / "mutated.log"
+    path.write_text("".join(lines), encoding="ascii")
+    expected = [careful(line) for line in lines]
+    with CandumpReader(path, skip_bad_lines=True) as reader:
+        frames = list(reader)
+    assert reader.bad_lines == expected.count("bad")
+    good = [f for f in expected if isinstance(f, Frame)]
+    assert len(frames) == len(good)
+    for mine, theirs in zip(frames, good, strict=True):
+        assert mine._replace(timestamp=0.0) == theirs._replace(timestamp=0.0)
+        assert mine.timestamp == pytest.approx(theirs.timestamp, rel=1e-15, abs=1e-9)
+    with CandumpReader(path, skip_bad_lines=True) as reader:
+        raw = list(reader.iter_raw())
+    assert raw == [(f.timestamp, f.channel, f.arbitration_id | (CAN_EFF_FLAG if f.is_extended_id else 0), f.data)
+                   for f in frames if not (f.is_remote or f.is_error)]

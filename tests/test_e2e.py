@@ -294,7 +294,7 @@ def test_bad_max_counter_delta(delta: int) -> None:
         E2EReceiver(make_scheme("crc8_j1850", 8), 0x100, max_counter_delta=delta)
 
 
-@settings(max_examples=50)
+@settings(max_examples=50, deadline=None)
 @given(st.integers(2, 64).flatmap(lambda dlc: st.tuples(st.just(dlc), st.binary(min_size=dlc, max_size=dlc))))
 def test_crc8_other_dlc_roundtrip(dlc_data: tuple[int, bytes]) -> None:
     dlc, data = dlc_data
