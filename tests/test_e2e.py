@@ -217,7 +217,7 @@ def test_crc8_any_single_bit_flip_caught(frame_id: int, payload: bytes, counter:
 
 def test_crc8_every_bit_flip_of_spec_example() -> None:
     scheme = make_scheme("crc8_j1850", 8)
-    frame = bytes.fromhex("100E050000000 3E1".replace(" ", ""))
+    frame = bytes.fromhex("100E0500000003E1")
     for bit in range(64):
         assert scheme.check(0x100, flip(frame, bit)) is E2EStatus.BAD_CHECKSUM
 
