@@ -14,6 +14,7 @@ over arrays, each with a definition in its docstring. Speeds are signed
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -355,8 +356,26 @@ class Trace:
         return float(max(ends) - min(starts)) if ends else 0.0
 
 
+def _decode_column(layout: Any, signal: Any, data: Array, decode: Any) -> Array:
+    """Physical values of one signal for every payload row of ``data`` (N x length uint8)."""
+    if signal.byte_order == "little_endian" and layout.length <= 8:
+        padded = np.zeros((len(data), 8), dtype=np.uint8)
+        padded[:, :data.shape[1]] = data
+        word = padded.view("<u8").ravel()
+        raw = (word >> np.uint64(signal.start)) & np.uint64((1 << signal.length) - 1)
+        raw = raw.astype(np.int64)
+        if signal.is_signed:
+            raw = np.where(raw >= 1 << (signal.length - 1), raw - (1 << signal.length), raw)
+        return raw * signal.scale + signal.offset
+    return np.array([decode(bytes(row))[signal.name] for row in data], dtype=float)
+
+
 class TraceRecorder:
-    """Decodes the frames the metrics need into lists; a network tap or a log consumer.
+    """Collects the frames the metrics need; a network tap or a log consumer.
+
+    Recording only appends the time and payload; :meth:`trace` decodes all
+    of them at once (vectorised for little-endian signals, through the codec
+    otherwise), so the recorder costs little inside a timed run.
 
     :param dbc: DBC path or codec (default: the reference DBC).
     """
@@ -373,32 +392,48 @@ class TraceRecorder:
     def __init__(self, dbc: str | Path | DbcCodec | None = None) -> None:
         from dbw_bridge.sim._frames import load_codec
 
-        codec = load_codec(dbc)
-        self._by_id: dict[int, tuple[Any, tuple[str, ...], list[list[float]]]] = {}
-        self.series: dict[str, list[list[float]]] = {}
+        self.codec = codec = load_codec(dbc)
+        self._by_id: dict[int, tuple[array, bytearray, int]] = {}
+        self._sources: list[tuple[str, Any, tuple[str, ...], tuple[array, bytearray]]] = []
         for message, (key, signals) in self._SOURCES.items():
-            columns: list[list[float]] = [[] for _ in range(len(signals) + 1)]
-            self.series[key] = columns
+            store = (array("d"), bytearray())
             if message in codec:
-                self._by_id[codec.message(message).frame_id] = (codec.decoder(message), signals, columns)
+                layout = codec.message(message)
+                self._by_id[layout.frame_id] = (*store, layout.length)
+            else:
+                layout = None
+            self._sources.append((key, layout, signals, store))
 
     def __call__(self, sender: str, msg: can.Message, now: float) -> None:
         self.feed(msg.arbitration_id, msg.data, now)
 
     def feed(self, frame_id: int, data: bytes | bytearray, t: float) -> None:
-        """Record one frame (ignored unless it is one of the metric sources)."""
-        entry = self._by_id.get(frame_id)
-        if entry is None:
+        """Record one frame (ignored unless it is one of the metric sources or too short)."""
+        store = self._by_id.get(frame_id)
+        if store is None:
             return
-        decode, signals, columns = entry
-        values = decode(data)
-        columns[0].append(t)
-        for column, name in zip(columns[1:], signals):
-            column.append(values[name])
+        times, payloads, length = store
+        if len(data) != length:
+            return  # a malformed frame: the bridge would reject it too
+        times.append(t)
+        payloads.extend(data)
+
+    def series(self) -> dict[str, list[Array]]:
+        """Per source: [times, one array per signal], decoded."""
+        out: dict[str, list[Array]] = {}
+        for key, layout, signals, (times, payloads) in self._sources:
+            t = np.frombuffer(times, dtype=float).copy() if times else np.empty(0)
+            if layout is None or not times:
+                out[key] = [t] + [np.empty(0) for _ in signals]
+                continue
+            data = np.frombuffer(bytes(payloads), dtype=np.uint8).reshape(len(times), -1)
+            decode = self.codec.decoder(layout.name)
+            out[key] = [t] + [_decode_column(layout, layout.signal(name), data, decode) for name in signals]
+        return out
 
     def trace(self) -> Trace:
         """The recorded series as arrays (speeds signed, in m/s)."""
-        s = {k: [np.asarray(c, dtype=float) for c in v] for k, v in self.series.items()}
+        s = self.series()
         tgt, spd, thr, brk, st = s["target"], s["speed"], s["throttle"], s["brake"], s["state"]
         target_speed = np.where(tgt[5] == 1, -tgt[1], tgt[1])
         speed = np.where(spd[2] == 2, -1.0, 1.0) * spd[1] / 3.6

@@ -271,7 +271,7 @@ class VehicleModel:
         queue.append((t0 + p.brake_dead_time_s, brake_pct))
         while queue and queue[0][0] <= due:
             self._brake_delayed = queue.popleft()[1]
-        if dt != self._alpha_dt:
+        if abs(dt - self._alpha_dt) > 1e-12:
             self._set_alphas(dt)
         self.throttle_pct += (self._throttle_delayed - self.throttle_pct) * self._alpha_throttle
         self.brake_pct += (self._brake_delayed - self.brake_pct) * self._alpha_brake

@@ -147,3 +147,27 @@ def test_recorder_on_the_network_and_summary():
     assert summary["fault_reactions"] == [{"fault_time": 3.0, "to_throttle_zero": None, "to_safe_state": None}]
     assert summary["real_time_factor"] == pytest.approx(32.0)
     assert summary["stop_errors_m"] == [pytest.approx(-profile.position(16), abs=0.1)]
+
+
+def test_recorder_decodes_like_the_codec():
+    from dbw_bridge.codec import DbcCodec
+
+    from paths import REFERENCE_DBC
+
+    codec = DbcCodec.from_file(REFERENCE_DBC)
+    recorder = TraceRecorder(codec)
+    rows = [(1.5, -2.25, 12.34, 1, 1), (0.0, 0.0, 655.35, 0, 0), (33.3, -32.768, 0.01, 1, 0)]
+    for k, (speed, accel, stop, engage, direction) in enumerate(rows):
+        data = codec.encode("LON_TARGET", {"TARGET_SPEED": speed, "TARGET_ACCEL": accel, "STOP_DISTANCE": stop,
+                                           "ENGAGE_REQUEST": engage, "TARGET_DIRECTION": direction,
+                                           "COUNTER": k, "CHECKSUM": 0})
+        recorder.feed(0x300, data, k * 0.02)
+    recorder.feed(0x300, b"\x00", 1.0)  # too short: ignored
+    recorder.feed(0x555, bytes(8), 1.0)  # not a source
+    trace = recorder.trace()
+    assert trace.target_t.tolist() == [0.0, 0.02, 0.04]
+    assert trace.target_speed.tolist() == pytest.approx([-1.5, 0.0, 33.3])
+    assert trace.target_accel.tolist() == pytest.approx([-2.25, 0.0, -32.768])
+    assert trace.stop_distance.tolist() == pytest.approx([12.34, 655.35, 0.01])
+    assert trace.engage_request.tolist() == [1, 0, 1]
+    assert len(trace.speed_t) == 0 and len(trace.speed) == 0

@@ -1,0 +1,381 @@
+"""Bench scenarios: one YAML file describing a closed-loop run and its pass thresholds.
+
+A scenario names the bridge config, the drive profile, the three nodes (by
+import path, so any vehicle model can be plugged in), changes to the vehicle,
+scripted driver actions, injected faults and the ``expect:`` thresholds the
+bench checks. Every key is checked: an unknown one is a
+:class:`~dbw_bridge.errors.ConfigError` naming the file and the key path, as
+:mod:`dbw_bridge.config` does. Paths are relative to the scenario file.
+
+Example (see ``configs/scenarios/`` for the shipped ones and ``docs/bench.md``)::
+
+    name: urban
+    config: ../reference.yaml
+    profile: urban              # built-in name or a CSV path (FASTSim cycSecs,cycMps)
+    engage_at: 1.0              # [s] planner raises ENGAGE_REQUEST
+    driver:                     # the driver holds the car until just before engagement
+      - {start: 0.0, end: 0.9, brake_pct: 30}
+    faults:
+      - {kind: drop, message: VEHICLE_SPEED_RPT, start: 40.0}
+    expect: {rmse_kmh_max: 0.3, band_violations_max: 0}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dbw_bridge.errors import ConfigError
+from dbw_bridge.params import did_you_mean, from_mapping, param
+from dbw_bridge.sim import faults as sim_faults
+from dbw_bridge.sim.vehicle import DriverEvent
+
+__all__ = [
+    "DEFAULT_BRIDGE",
+    "DEFAULT_PLANNER",
+    "DEFAULT_VEHICLE",
+    "Expect",
+    "FAULT_KINDS",
+    "FaultSpec",
+    "NodeSpec",
+    "Scenario",
+    "VehicleOverrides",
+    "builtin_scenario_path",
+    "load_scenario",
+    "scenario_from_mapping",
+]
+
+REPO = Path(__file__).resolve().parents[2]
+#: The shipped scenarios.
+SCENARIO_DIR = REPO / "configs" / "scenarios"
+#: The bridge config a scenario uses unless it names one.
+DEFAULT_CONFIG = REPO / "configs" / "reference.yaml"
+
+DEFAULT_VEHICLE = "dbw_bridge.sim.vehicle:SimVehicle"
+DEFAULT_PLANNER = "dbw_bridge.sim.bench:ScenarioPlanner"
+DEFAULT_BRIDGE = "dbw_bridge.sim.bridge_node:BridgeNode"
+
+#: Fault ``kind`` -> fault class of :mod:`dbw_bridge.sim.faults`.
+FAULT_KINDS: dict[str, type[sim_faults.Fault]] = {
+    "drop": sim_faults.Drop,
+    "delay": sim_faults.Delay,
+    "corrupt": sim_faults.CorruptByte,
+    "freeze_counter": sim_faults.FreezeCounter,
+    "stop_node": sim_faults.StopNode,
+}
+
+TOP_LEVEL_KEYS = ("name", "description", "config", "duration", "seed", "profile", "profile_start", "engage_at",
+                  "tail", "vehicle", "planner", "bridge", "overrides", "driver", "faults", "expect")
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """A node class by import path (``"package.module:Class"``) and its constructor keywords."""
+
+    cls: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleOverrides:
+    """Changes to the simulated vehicle, applied on top of its ``params``."""
+
+    mass_scale: float = param(1.0, "[-]", "vehicle mass times this (heavy load: 1.3)")
+    extra_dead_time_s: float = param(0.0, "[s]", "added to the throttle and brake actuator dead times")
+    grade: float | str | tuple[tuple[float, float], ...] = param(
+        0.0, "[rise/run]", "road grade: a number, 'profile' (the profile's grade column), or "
+        "[[position_m, grade], ...] knots, linear in between")
+
+    def __post_init__(self) -> None:
+        if not self.mass_scale > 0:
+            raise ValueError(f"mass_scale must be > 0, got {self.mass_scale}")
+        if not self.extra_dead_time_s >= 0:
+            raise ValueError(f"extra_dead_time_s must be >= 0, got {self.extra_dead_time_s}")
+        if isinstance(self.grade, str) and self.grade != "profile":
+            raise ValueError(f"grade: expected a number, 'profile' or [[position_m, grade], ...], got {self.grade!r}")
+        if isinstance(self.grade, tuple):
+            xs = [x for x, _ in self.grade]
+            if not xs or any(b <= a for a, b in zip(xs, xs[1:])):
+                raise ValueError("grade: knot positions must increase strictly")
+
+    @property
+    def is_default(self) -> bool:
+        """Whether nothing is changed."""
+        return self == VehicleOverrides()
+
+
+@dataclass(frozen=True, slots=True)
+class Expect:
+    """Pass thresholds; None means not checked. Tracking metrics cover the first engaged stretch."""
+
+    rmse_kmh_max: float | None = param(None, "[km/h]", "speed RMSE")
+    max_error_kmh_max: float | None = param(None, "[km/h]", "largest speed error")
+    band_violations_max: int | None = param(None, "[-]", "tolerance-band excursions (2 mph, 1 s window)")
+    band_seconds_max: float | None = param(None, "[s]", "total time outside the tolerance band")
+    overlap_max: int | None = param(None, "[cycles]", "cycles with throttle and brake both above 0")
+    switches_per_min_max: float | None = param(None, "[1/min]", "pedal switches per minute")
+    jerk_rms_max: float | None = param(None, "[m/s^3]", "RMS jerk")
+    stop_error_m_max: float | None = param(None, "[m]", "largest |stop position error|")
+    fault_reaction_cycles_max: int | None = param(None, "[cycles]", "detection to throttle 0, every fault")
+    safe_state_s_max: float | None = param(None, "[s]", "fault onset to OFF or SAFE_STOP, every fault")
+    enable_after_override_max: int | None = param(None, "[frames]", "command frames with ENABLE = 1 after a driver override")
+    unexpected_disengagements_max: int | None = param(None, "[-]", "times the bridge left ENGAGED before the first fault")
+    final_state: str | None = param(None, "[-]", "DBW_STATE at the end: OFF, READY, ENGAGED, SAFE_STOP or FAULT")
+    rtf_min: float | None = param(None, "[-]", "real-time factor (simulated / wall-clock seconds)")
+
+    def __post_init__(self) -> None:
+        if self.final_state is not None and self.final_state not in ("OFF", "READY", "ENGAGED", "SAFE_STOP", "FAULT"):
+            raise ValueError(f"final_state: {self.final_state!r} is not a DBW_STATE name")
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """One fault of the scenario: its kind, the message names it applies to, and the fault's fields."""
+
+    kind: str
+    messages: tuple[str, ...]  # DBC message names (resolved to frame ids when the bench builds it)
+    options: Mapping[str, Any]  # the fault class's own keywords (sender, start, end, probability, ...)
+    where: str  # key path, for errors found later
+
+    @property
+    def start(self) -> float:
+        """Onset [s]."""
+        return float(self.options.get("start", 0.0))
+
+    def build(self, frame_ids: tuple[int, ...] | None) -> sim_faults.Fault:
+        """The fault object for the given frame ids (None: every frame)."""
+        return FAULT_KINDS[self.kind](frame_ids=frame_ids, **self.options)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A loaded scenario (see the module docstring). Times are virtual seconds since the start."""
+
+    name: str
+    source: str
+    description: str = ""
+    config: Path = DEFAULT_CONFIG
+    duration: float | None = None  # None: profile start + profile duration + tail
+    seed: int = 1
+    profile: str = "urban"  # built-in name or CSV path
+    profile_start: float | None = None  # profile time 0 at this sim time (None: engage_at)
+    engage_at: float = 1.0
+    tail: float = 3.0
+    vehicle: NodeSpec = field(default_factory=lambda: NodeSpec(DEFAULT_VEHICLE))
+    planner: NodeSpec = field(default_factory=lambda: NodeSpec(DEFAULT_PLANNER))
+    bridge: NodeSpec = field(default_factory=lambda: NodeSpec(DEFAULT_BRIDGE))
+    overrides: VehicleOverrides = field(default_factory=VehicleOverrides)
+    driver: tuple[DriverEvent, ...] = ()
+    faults: tuple[FaultSpec, ...] = ()
+    expect: Expect = field(default_factory=Expect)
+
+    @property
+    def start_of_profile(self) -> float:
+        """Sim time at which the profile's time 0 falls [s]."""
+        return self.engage_at if self.profile_start is None else self.profile_start
+
+    @property
+    def fault_onsets(self) -> tuple[float, ...]:
+        """Onsets of the injected faults and of the driver's actions after engagement, sorted [s]."""
+        times = [f.start for f in self.faults]
+        times += [e.start for e in self.driver if e.start >= self.engage_at]
+        return tuple(sorted(times))
+
+    def with_overrides(self, **changes: Any) -> Scenario:
+        """A copy with fields replaced (e.g. ``duration=20.0`` for a short test run)."""
+        return dataclasses.replace(self, **changes)
+
+
+# --- loading -------------------------------------------------------------------------
+
+
+def builtin_scenario_path(name: str = "urban") -> Path:
+    """Path of a shipped scenario by name (``configs/scenarios/<name>.yaml``)."""
+    return SCENARIO_DIR / f"{name}.yaml"
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load and check the scenario at ``path``.
+
+    :raises ConfigError: unreadable file, invalid YAML, or a bad key (file and key path named).
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ConfigError(f"{source}: cannot read: {error.strerror or error}") from error
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        at = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        raise ConfigError(f"{source}: {at}invalid YAML: {getattr(error, 'problem', None) or error}") from error
+    return scenario_from_mapping(document, source=source, base=path.parent, default_name=path.stem)
+
+
+def scenario_from_mapping(document: Any, source: str = "<scenario>", base: Path | None = None,
+                          default_name: str = "scenario") -> Scenario:
+    """Resolve a parsed YAML document (see :func:`load_scenario`)."""
+    base = base if base is not None else Path.cwd()
+
+    def fail(where: str, problem: str) -> ConfigError:
+        return ConfigError(f"{source}: {where}: {problem}")
+
+    if document is None:
+        document = {}
+    if not isinstance(document, Mapping):
+        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(document).__name__}")
+    for key in document:
+        if key not in TOP_LEVEL_KEYS:
+            raise fail(str(key), f"unknown key{did_you_mean(str(key), TOP_LEVEL_KEYS)}")
+
+    def number(key: str, default: float | None, minimum: float | None = None) -> float | None:
+        value = document.get(key, default)
+        if value is None:
+            return None
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise fail(key, f"expected a number, got {value!r}")
+        if minimum is not None and value < minimum:
+            raise fail(key, f"must be >= {minimum}, got {value}")
+        return float(value)
+
+    def text(key: str, default: str) -> str:
+        value = document.get(key, default)
+        if not isinstance(value, str):
+            raise fail(key, f"expected a string, got {value!r}")
+        return value
+
+    config = document.get("config")
+    config_path = DEFAULT_CONFIG if config is None else base / text("config", "")
+    profile = text("profile", "urban")
+    if profile.endswith(".csv"):
+        profile = str(base / profile)
+    seed = document.get("seed", 1)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise fail("seed", f"expected an integer, got {seed!r}")
+    duration = number("duration", None, minimum=0.0)
+    if duration is not None and duration <= 0:
+        raise fail("duration", f"must be > 0, got {duration}")
+    scenario = Scenario(
+        name=text("name", default_name),
+        source=source,
+        description=text("description", ""),
+        config=config_path,
+        duration=duration,
+        seed=seed,
+        profile=profile,
+        profile_start=number("profile_start", None, minimum=0.0),
+        engage_at=number("engage_at", 1.0, minimum=0.0),  # type: ignore[arg-type]
+        tail=number("tail", 3.0, minimum=0.0),  # type: ignore[arg-type]
+        vehicle=_node(document.get("vehicle"), "vehicle", DEFAULT_VEHICLE, fail),
+        planner=_node(document.get("planner"), "planner", DEFAULT_PLANNER, fail),
+        bridge=_node(document.get("bridge"), "bridge", DEFAULT_BRIDGE, fail),
+        overrides=_overrides(document.get("overrides"), source),
+        driver=_driver(document.get("driver"), fail),
+        faults=_faults(document.get("faults"), fail),
+        expect=from_mapping(Expect, _mapping_or_empty(document.get("expect"), "expect", fail), f"{source}: expect"),
+    )
+    return scenario
+
+
+def _mapping_or_empty(value: Any, where: str, fail: Any) -> Mapping[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise fail(where, f"expected a mapping, got {value!r}")
+    return value
+
+
+def _node(value: Any, where: str, default_cls: str, fail: Any) -> NodeSpec:
+    value = _mapping_or_empty(value, where, fail)
+    for key in value:
+        if key not in ("class", "params"):
+            raise fail(f"{where}.{key}", f"unknown key{did_you_mean(str(key), ('class', 'params'))}")
+    cls = value.get("class", default_cls)
+    if not isinstance(cls, str) or ":" not in cls:
+        raise fail(f"{where}.class", f"expected 'package.module:ClassName', got {cls!r}")
+    params = _mapping_or_empty(value.get("params"), f"{where}.params", fail)
+    return NodeSpec(cls, dict(params))
+
+
+def _overrides(value: Any, source: str) -> VehicleOverrides:
+    if isinstance(value, Mapping) and isinstance(value.get("grade"), list):
+        value = dict(value)
+        try:
+            value["grade"] = tuple((float(x), float(g)) for x, g in value["grade"])
+        except (TypeError, ValueError):
+            raise ConfigError(f"{source}: overrides.grade: expected [[position_m, grade], ...], "
+                              f"got {value['grade']!r}") from None
+    return from_mapping(VehicleOverrides, value, f"{source}: overrides")
+
+
+def _driver(value: Any, fail: Any) -> tuple[DriverEvent, ...]:
+    if value is None:
+        return ()
+    if not isinstance(value, list):
+        raise fail("driver", f"expected a list of events, got {value!r}")
+    events = []
+    for i, item in enumerate(value):
+        where = f"driver[{i}]"
+        if not isinstance(item, Mapping):
+            raise fail(where, f"expected a mapping {{start, end, brake_pct, throttle_pct, disengage}}, got {item!r}")
+        known = [f.name for f in dataclasses.fields(DriverEvent)]
+        for key in item:
+            if key not in known:
+                raise fail(f"{where}.{key}", f"unknown key{did_you_mean(str(key), known)}")
+        for key in ("start", "end"):
+            if key not in item:
+                raise fail(where, f"missing key {key!r}")
+        try:
+            events.append(DriverEvent.coerce(item))
+        except (TypeError, ValueError) as error:
+            raise fail(where, str(error)) from None
+    return tuple(events)
+
+
+def _faults(value: Any, fail: Any) -> tuple[FaultSpec, ...]:
+    if value is None:
+        return ()
+    if not isinstance(value, list):
+        raise fail("faults", f"expected a list of faults, got {value!r}")
+    specs = []
+    for i, item in enumerate(value):
+        where = f"faults[{i}]"
+        if not isinstance(item, Mapping):
+            raise fail(where, f"expected a mapping with a 'kind', got {item!r}")
+        kind = item.get("kind")
+        if kind not in FAULT_KINDS:
+            raise fail(f"{where}.kind", f"expected one of {', '.join(FAULT_KINDS)}, got {kind!r}"
+                       f"{did_you_mean(str(kind), FAULT_KINDS) if isinstance(kind, str) else ''}")
+        cls = FAULT_KINDS[kind]
+        own = [f.name for f in dataclasses.fields(cls) if f.init and f.name != "frame_ids"]
+        allowed = ["kind", "message", "messages", *own]
+        options: dict[str, Any] = {}
+        messages: list[str] = []
+        for key, v in item.items():
+            if key not in allowed:
+                raise fail(f"{where}.{key}", f"unknown key for kind {kind}{did_you_mean(str(key), allowed)}")
+            if key == "kind":
+                continue
+            if key in ("message", "messages"):
+                names = [v] if isinstance(v, str) else v
+                if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+                    raise fail(f"{where}.{key}", f"expected a message name or a list of names, got {v!r}")
+                messages += names
+                continue
+            if key == "end" and v is None:
+                v = math.inf
+            options[key] = v
+        try:
+            cls(**options)  # check the values now; frame ids are resolved by the bench
+        except (TypeError, ValueError) as error:
+            raise fail(where, str(error)) from None
+        specs.append(FaultSpec(kind, tuple(messages), options, where))
+    return tuple(specs)
