@@ -518,6 +518,12 @@ class CandumpWriter(can.Listener):
             self._target = Path(path_or_file)
             fd, self._tmp_name = tempfile.mkstemp(prefix=f".{self._target.name}.", suffix=".tmp",
                                                   dir=self._target.parent)
+            # mkstemp makes the file 0600; give the log the target's mode, or a log's usual 0644.
+            try:
+                mode = self._target.stat().st_mode & 0o777
+            except OSError:
+                mode = 0o644
+            os.fchmod(fd, mode)
             self._file: IO[str] | None = io.open(fd, "w", encoding="ascii", newline="\n")
         else:
             self._file = path_or_file

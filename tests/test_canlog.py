@@ -448,6 +448,7 @@ def test_writer_nothing_visible_before_close(tmp_path: Path) -> None:
     writer.close()
     writer.close()  # idempotent
     assert path.read_text(encoding="ascii") == "(0000000002.000000) can0 200#01\n"
+    assert path.stat().st_mode & 0o777 == 0o644
     with pytest.raises(ValueError, match="closed"):
         writer.write(Frame(3.0, "can0", 0x200, b"\x01"))
 
