@@ -21,12 +21,50 @@ from dbw_bridge.errors import ConfigError
 T = TypeVar("T")
 
 
-def param(default: Any, unit: str, doc: str, **kwargs: Any) -> Any:
-    """A dataclass field with a default, a unit (e.g. ``"[m/s]"``) and a one-line description."""
-    metadata = {"unit": unit, "doc": doc}
+def param(
+    default: Any,
+    unit: str,
+    doc: str,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    **kwargs: Any,
+) -> Any:
+    """A dataclass field with a default, a unit (e.g. ``"[m/s]"``), a one-line description
+    and an optional inclusive range that :func:`check_ranges` enforces."""
+    metadata: dict[str, Any] = {"unit": unit, "doc": doc}
+    if minimum is not None:
+        metadata["min"] = minimum
+    if maximum is not None:
+        metadata["max"] = maximum
     if isinstance(default, (list, dict, set)) or dataclasses.is_dataclass(default):
         return dataclasses.field(default_factory=lambda: default, metadata=metadata, **kwargs)
     return dataclasses.field(default=default, metadata=metadata, **kwargs)
+
+
+def check_ranges(obj: Any) -> None:
+    """Raise ``ValueError("name: problem")`` for a numeric field that is NaN or outside its range.
+
+    Call it from ``__post_init__``; fields without ``min``/``max`` metadata
+    are only checked for NaN, non-numeric fields are left alone.
+    """
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(f.default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{f.name}: expected true or false, got {value!r}")
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if isinstance(f.default, (int, float)):
+                raise ValueError(f"{f.name}: expected a number, got {value!r}")
+            continue
+        if math.isnan(value):
+            raise ValueError(f"{f.name}: must not be NaN")
+        low = f.metadata.get("min")
+        high = f.metadata.get("max")
+        if low is not None and value < low:
+            raise ValueError(f"{f.name}: {value!r} is below the minimum {low!r}")
+        if high is not None and value > high:
+            raise ValueError(f"{f.name}: {value!r} is above the maximum {high!r}")
 
 
 def did_you_mean(word: str, candidates: typing.Iterable[str]) -> str:
@@ -95,12 +133,14 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     return value
 
 
-def from_mapping(cls: type[T], mapping: Mapping[str, Any] | None, where: str) -> T:
-    """Build the frozen dataclass ``cls`` from ``mapping``; defaults fill the rest.
+def from_mapping(cls: type[T], mapping: Mapping[str, Any] | None, where: str, base: T | None = None) -> T:
+    """Build the frozen dataclass ``cls`` from ``mapping``, starting from ``base`` (or the defaults).
 
-    Unknown keys and wrong types raise :class:`ConfigError` naming ``where.key``.
-    The dataclass's ``__post_init__`` may raise ``ValueError`` for a bad range;
-    that becomes a ``ConfigError`` at ``where``.
+    Nested dataclass fields take nested mappings that override the base's
+    nested instance key by key. Unknown keys, wrong types and out-of-range
+    values raise :class:`ConfigError` naming the key path (``where.key``).
+    A ``ValueError("name: problem")`` from ``__post_init__`` becomes
+    ``where.name: problem``.
     """
     if mapping is None:
         mapping = {}
@@ -108,35 +148,70 @@ def from_mapping(cls: type[T], mapping: Mapping[str, Any] | None, where: str) ->
         raise ConfigError(f"{where}: expected a mapping, got {mapping!r}")
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
     hints = typing.get_type_hints(cls)
-    kwargs: dict[str, Any] = {}
+    values: dict[str, Any] = {}
     for key, value in mapping.items():
         key = str(key)
+        path = f"{where}.{key}"
         if key not in fields:
-            raise ConfigError(f"{where}.{key}: unknown key{did_you_mean(key, fields)}")
-        kwargs[key] = _coerce(value, hints[key], f"{where}.{key}")
+            raise ConfigError(f"{path}: unknown key{did_you_mean(key, fields)}")
+        tp = hints[key]
+        if dataclasses.is_dataclass(tp):
+            current = getattr(base, key) if base is not None else None
+            if current is None and fields[key].default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+                current = fields[key].default_factory()  # type: ignore[misc]
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"{path}: expected a mapping of {tp.__name__} keys, got {value!r}")
+            values[key] = from_mapping(tp, value, path, current)
+        elif isinstance(value, Mapping):
+            raise ConfigError(f"{path}: expected a value, got a mapping")
+        else:
+            values[key] = _coerce(value, tp, path)
     try:
-        return cls(**kwargs)
+        if base is not None:
+            return dataclasses.replace(base, **values)  # type: ignore[type-var]
+        return cls(**values)
     except ValueError as error:
-        raise ConfigError(f"{where}: {error}") from error
+        text = str(error)
+        head = text.split(":", 1)[0]
+        if head in fields:
+            raise ConfigError(f"{where}.{text}") from error
+        raise ConfigError(f"{where}: {text}") from error
+
+
+def format_default(value: Any) -> str:
+    """YAML spelling of a default for the docs tables."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float) and math.isinf(value):
+        return ".inf" if value > 0 else "-.inf"
+    if value is None:
+        return "null"
+    return repr(value)
+
+
+def parameter_rows(obj: Any, prefix: str = "", context: str = "") -> typing.Iterator[tuple[str, Any, str, str]]:
+    """``(name, default, unit, doc)`` for every leaf field of the instance ``obj``, nested names dotted.
+
+    A nested field's doc is prefixed with its parent's doc, which says what
+    the nested units refer to.
+    """
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        doc = f.metadata.get("doc", "")
+        if dataclasses.is_dataclass(value):
+            yield from parameter_rows(value, f"{prefix}{f.name}.", f"{doc}: ")
+        else:
+            yield (f"{prefix}{f.name}", value, f.metadata.get("unit", ""), context + doc)
 
 
 def iter_params(cls: type, prefix: str = "") -> typing.Iterator[tuple[str, Any, str, str]]:
-    """(dotted name, default, unit, description) of every field, nested dataclasses expanded."""
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        name = f"{prefix}{f.name}"
-        default = f.default if f.default is not dataclasses.MISSING else (
-            f.default_factory() if f.default_factory is not dataclasses.MISSING else None  # type: ignore[misc]
-        )
-        if dataclasses.is_dataclass(hints[f.name]):
-            yield from iter_params(hints[f.name], prefix=f"{name}.")
-            continue
-        yield name, default, f.metadata.get("unit", ""), f.metadata.get("doc", "")
+    """(dotted name, default, unit, description) of every field of ``cls``'s defaults."""
+    yield from parameter_rows(cls(), prefix)
 
 
 def markdown_table(cls: type, prefix: str = "") -> str:
-    """The Markdown table (parameter, default, unit, description) of ``cls``."""
+    """The Markdown table (parameter, default, unit, description) of ``cls``'s defaults."""
     lines = ["| parameter | default | unit | description |", "|---|---|---|---|"]
     for name, default, unit, doc in iter_params(cls, prefix):
-        lines.append(f"| `{name}` | `{default!r}` | {unit} | {doc} |")
+        lines.append(f"| `{name}` | `{format_default(default)}` | {unit} | {doc} |")
     return "\n".join(lines) + "\n"

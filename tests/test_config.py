@@ -87,7 +87,7 @@ def test_unknown_safety_key(tmp_path):
 
 def test_bad_safety_value(tmp_path):
     message = error_of(tmp_path, lambda d: d.update(safety={"safe_stop_brake_pct": 150}))
-    assert "safe_stop_brake_pct" in message and "0..100" in message
+    assert message == "safety.safe_stop_brake_pct: 150.0 is above the maximum 100.0"
 
 
 def test_unknown_control_key(tmp_path):

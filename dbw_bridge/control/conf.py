@@ -21,9 +21,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from dbw_bridge.control import _conf
-from dbw_bridge.control._conf import check_ranges, param
-from dbw_bridge.control.pid import PidConf
+from dbw_bridge.control.pid import PidConf  # noqa: F401  (nested confs)
+from dbw_bridge.params import check_ranges, from_mapping, markdown_table, param
 
 _INF = math.inf
 
@@ -198,12 +197,9 @@ class LonControllerConf:
             an out-of-range value; the message names the key path, e.g.
             ``control.low_speed_pid_conf.kpp: unknown key (did you mean 'kp'?)``.
         """
-        return _conf.from_mapping(cls, mapping, where, base=cls())
+        return from_mapping(cls, mapping, where, base=cls())
 
 
 def parameter_table_markdown() -> str:
     """The Markdown table of every controller parameter: name, default, unit, description."""
-    lines = ["| parameter | default | unit | description |", "|---|---|---|---|"]
-    for name, default, unit, doc in _conf.parameter_rows(LonControllerConf()):
-        lines.append(f"| `{name}` | `{_conf.format_default(default)}` | {unit} | {doc} |")
-    return "\n".join(lines) + "\n"
+    return markdown_table(LonControllerConf)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from dbw_bridge.control._conf import check_ranges, param
+from dbw_bridge.params import check_ranges, param
 
 
 @dataclass(frozen=True, slots=True)
