@@ -128,15 +128,6 @@ class SimNetwork:
         self._seq = 0
         self._delayed: list[tuple[int, int, str, can.Message]] = []
         names = list(self.nodes)
-        # Per sender: the receivers' bound on_frame methods, precomputed.
-        self._receivers = {
-            name: [(other, self.nodes[other].on_frame) for other in names if other != name] for name in names
-        }
-        self._polls = {name: node.poll for name, node in self.nodes.items()}
-        self._wakeup = {
-            name: getattr(node, "next_wakeup", None) for name, node in self.nodes.items()
-        }
-        self._next_tick: dict[str, int] = {name: 0 for name in names}
         self._stop_tick: dict[str, int] = {}
         for fault in self.faults:
             fault.reset()
@@ -145,6 +136,14 @@ class SimNetwork:
                 if t is not None:
                     tick = self._to_tick(t)
                     self._stop_tick[name] = min(tick, self._stop_tick.get(name, tick))
+        self._pending_stops = sorted((tick, name) for name, tick in self._stop_tick.items())
+        self._stopped: set[str] = set()
+        # Poll slots: [name, poll, next_wakeup or None, next tick], in the nodes' order.
+        self._slots: list[list[Any]] = [
+            [name, node.poll, getattr(node, "next_wakeup", None), 0] for name, node in self.nodes.items()
+        ]
+        self._receivers: dict[str, list[Callable[[can.Message, float], None]]] = {}
+        self._rebuild_receivers()
         unknown = {getattr(f, "node", None) for f in self.faults} - set(names) - {None}
         if unknown:
             raise ValueError(f"faults name unknown node(s): {', '.join(sorted(map(str, unknown)))}")
@@ -171,6 +170,22 @@ class SimNetwork:
         stop = self._stop_tick.get(name)
         return stop is not None and self._tick >= stop
 
+    def _rebuild_receivers(self) -> None:
+        """Per sender, the live receivers' bound ``on_frame`` methods (precomputed for delivery)."""
+        live = [name for name in self.nodes if name not in self._stopped]
+        self._receivers = {
+            name: [self.nodes[other].on_frame for other in live if other != name] for name in self.nodes
+        }
+
+    def _apply_stops(self, tick: int) -> None:
+        pending = self._pending_stops
+        while pending and pending[0][0] <= tick:
+            _, name = pending.pop(0)
+            self._stopped.add(name)
+            self._slots = [slot for slot in self._slots if slot[0] != name]
+            log.debug("node %s stopped at %.3f s", name, tick * self.step_s)
+        self._rebuild_receivers()
+
     # -- running ------------------------------------------------------------
 
     def start(self) -> None:
@@ -196,16 +211,17 @@ class SimNetwork:
         if on_frame is not None:
             self._taps.append(on_frame)
         try:
-            next_tick = self._next_tick
             delayed = self._delayed
+            process = self._process
             while True:
-                tick = min(next_tick.values()) if next_tick else end + 1
+                tick = min([slot[3] for slot in self._slots], default=end + 1)
                 if delayed and delayed[0][0] < tick:
                     tick = delayed[0][0]
-                tick = max(tick, self._tick + 1)
+                if tick <= self._tick:
+                    tick = self._tick + 1
                 if tick > end:
                     break
-                self._process(tick)
+                process(tick)
             self._tick = max(self._tick, end)
         finally:
             if on_frame is not None:
@@ -214,27 +230,26 @@ class SimNetwork:
     def _process(self, tick: int) -> None:
         self._tick = tick
         now = tick * self.step_s
+        if self._pending_stops and self._pending_stops[0][0] <= tick:
+            self._apply_stops(tick)
         delayed = self._delayed
         while delayed and delayed[0][0] <= tick:
             _, _, sender, msg = heapq.heappop(delayed)
             self._deliver(sender, msg, now)
         step_s = self.step_s
-        for name, due in list(self._next_tick.items()):
-            if due > tick:
+        send = self._send
+        for slot in self._slots:
+            if slot[3] > tick:
                 continue
-            stop = self._stop_tick.get(name)
-            if stop is not None and tick >= stop:
-                del self._next_tick[name]
-                log.debug("node %s stopped at %.3f s", name, now)
-                continue
-            for msg in self._polls[name](now):
-                self._send(name, msg, now)
-            wakeup = self._wakeup[name]
+            name = slot[0]
+            for msg in slot[1](now):
+                send(name, msg, now)
+            wakeup = slot[2]
             if wakeup is None:
-                self._next_tick[name] = tick + 1
+                slot[3] = tick + 1
             else:
                 nxt = math.ceil(wakeup(now) / step_s - 1e-6)
-                self._next_tick[name] = nxt if nxt > tick else tick + 1
+                slot[3] = nxt if nxt > tick else tick + 1
 
     def _send(self, sender: str, msg: can.Message, now: float) -> None:
         self.frames_sent += 1
@@ -248,21 +263,23 @@ class SimNetwork:
                     return
                 msg = result
                 delay += extra
-        if delay > 0:
-            due = self._to_tick(now + delay)
-            if due > self._tick:
-                self._seq += 1
-                heapq.heappush(self._delayed, (due, self._seq, sender, msg))
-                return
-        self._deliver(sender, msg, now)
+            if delay > 0:
+                due = self._to_tick(now + delay)
+                if due > self._tick:
+                    self._seq += 1
+                    heapq.heappush(self._delayed, (due, self._seq, sender, msg))
+                    return
+        msg.timestamp = now
+        self.frames_delivered += 1
+        for on_frame in self._receivers[sender]:
+            on_frame(msg, now)
+        for tap in self._taps:
+            tap(sender, msg, now)
 
     def _deliver(self, sender: str, msg: can.Message, now: float) -> None:
         msg.timestamp = now
         self.frames_delivered += 1
-        stop_tick = self._stop_tick
-        for name, on_frame in self._receivers[sender]:
-            if stop_tick and name in stop_tick and self._tick >= stop_tick[name]:
-                continue
+        for on_frame in self._receivers[sender]:
             on_frame(msg, now)
         for tap in self._taps:
             tap(sender, msg, now)
