@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import heapq
+import itertools
 import json
 import logging
 import math
@@ -68,6 +69,8 @@ __all__ = [
 ]
 
 _ID_MASK = 0x1FFFFFFF
+_BAD_DLC = E2EStatus.BAD_DLC
+_CACHE_PAYLOADS = 4096  # per message, decode-only
 _FLUSH_ROWS = 4096
 #: Events kept in summary.json; later ones are only counted.
 MAX_EVENTS = 10_000
@@ -225,9 +228,10 @@ def decode_columns(config: BridgeConfig) -> tuple[str, ...]:
     """Header of the decode-only ``signals.csv``: one row per frame of a configured message.
 
     ``timestamp`` (6 decimals, as in the log), ``channel``, ``message``,
-    ``e2e`` (E2EStatus name), then one column per configured role (SI units);
-    a row fills the roles its message carries and leaves the others empty, and
-    a rejected frame leaves all of them empty.
+    ``e2e`` (E2EStatus name), then one column per configured role (SI units,
+    ``%.9g``; flags 0/1; enums as the bridge's names); a row fills the roles
+    its message carries and leaves the others empty, and a rejected frame
+    leaves all of them empty.
     """
     return ("timestamp", "channel", "message", "e2e") + tuple(config.inputs)
 
@@ -638,6 +642,21 @@ class _ReplayLoop(_Loop):
         return result
 
 
+@dataclass(frozen=True, slots=True)
+class _DecodeSpec:
+    """One received message in the decode-only loop."""
+
+    name: str
+    frame_id: int
+    check: Callable[[bytes], E2EStatus]
+    length: int
+    decode: Callable[[bytes], dict[str, float | int]]
+    converts: tuple[Callable[[dict[str, float | int]], Any], ...]
+    ok_fmt: str
+    rejected_fmt: str
+    counts: list[int]
+
+
 class _DecodeLoop(_Loop):
     """Decode only: E2E check and role values of every frame of a configured message."""
 
@@ -648,73 +667,81 @@ class _DecodeLoop(_Loop):
         self.first_time = None
         self.last_time = None
         self.per_id: dict[int, int] = {}
-        self.statuses: Counter[tuple[str, str]] = Counter()
+        self.counts: dict[str, list[int]] = {}  # message -> count per E2EStatus value
         self._signals = outputs.open("signals.csv")
         self._signals.write(",".join(decode_columns(config)) + "\n")
         self._rx = build_rx_messages(config)
 
-    def _decoders(self) -> dict[int, Callable[[float, str, bytes], str]]:
-        """Per can_id (with CAN_EFF_FLAG for 29-bit): a function making the row of one frame."""
+    def _specs(self) -> dict[int, _DecodeSpec]:
+        """Per can_id (with CAN_EFF_FLAG for 29-bit) what making a row of one of its frames takes."""
         config = self.config
         roles = list(config.inputs)
         width = len(roles)
-        statuses = self.statuses
         result = {}
         for fid, rx in self._rx.items():
             layout = config.codec.message(fid)
-            decode = config.codec.decoder(fid)
-            check = rx.receiver.check
-            length = layout.length
-            name = rx.name
-            converts = [(roles.index(r.role), r.convert) for r in rx.readings]
-            converts.sort(key=itemgetter(0))
-            empty = "," * (width - 1) if width else ""
-            if converts:
-                first, last = converts[0][0], converts[-1][0]
-                lead = "," * first
-                trail = "," * (width - 1 - last)
-                gaps = []
-                previous = first
-                for index, convert in converts:
-                    gaps.append(("," * (index - previous), convert))
-                    previous = index
-            else:
-                lead = trail = ""
-                gaps = []
-
-            def row(ts: float, channel: str, data: bytes, *, decode=decode, check=check, length=length,
-                    name=name, gaps=gaps, lead=lead, trail=trail, empty=empty) -> str:
-                status = check(data) if len(data) == length else E2EStatus.BAD_DLC
-                statuses[(name, status.name)] += 1
-                if status > E2EStatus.NOT_PROTECTED or not gaps:
-                    return f"{ts:.6f},{channel},{name},{status.name},{empty}\n"
-                decoded = decode(data)
-                cells = "".join([gap + str(convert(decoded)) for gap, convert in gaps])
-                return f"{ts:.6f},{channel},{name},{status.name},{lead}{cells}{trail}\n"
-
+            cells = ["" for _ in roles]
+            for reading in rx.readings:
+                cells[roles.index(reading.role)] = _role_format(config.inputs[reading.role])
+            literal = rx.name.replace("%", "%%")
             cid = fid | (CAN_EFF_FLAG if layout.is_extended_frame else 0)
-            result[cid] = row
+            result[cid] = _DecodeSpec(
+                name=rx.name,
+                frame_id=cid,
+                check=rx.receiver.check,
+                length=layout.length,
+                decode=config.codec.decoder(fid),
+                converts=tuple(r.convert for r in sorted(rx.readings, key=lambda r: roles.index(r.role))),
+                # "<message>,OK,<values>\n": the part after timestamp and channel of an accepted frame
+                ok_fmt=",".join([literal, "%s", *cells]) + "\n",
+                rejected_fmt=literal + ",%s," + "," * (width - 1 if width else 0) + "\n",
+                counts=self.counts.setdefault(rx.name, [0] * len(E2EStatus)),
+            )
         return result
 
     def run(self, frames: Iterator[RawFrame], progress: ProgressFn | None, every: int) -> None:
-        decoders = self._decoders()
-        get_decoder = decoders.get
-        per_id = self.per_id
+        specs = self._specs()
+        get_spec = specs.get
+        per_id = self.per_id  # ids without a spec; the others are counted by E2E status
         get_count = per_id.get
+        names = tuple(s.name for s in sorted(E2EStatus))
+        rejected_from = int(E2EStatus.NOT_PROTECTED)
+        # decoding and formatting are pure functions of the payload, and real buses
+        # repeat payloads a lot (static signals, counters that wrap): memoise the
+        # text per payload (bounded; the E2E check always runs, counters need it)
+        caches: dict[int, dict[tuple[bytes, int], str]] = {cid: {} for cid in specs}
         rows: list[str] = []
+        append = rows.append
         write = self._signals.writelines
         mask = every - 1 if every > 0 and every & (every - 1) == 0 else None
         n = 0
         ts = math.nan
         try:
-            for ts, channel, cid, data in frames:
-                if n == 0:
-                    self.first_time = ts
+            first = next(frames, None)
+            if first is None:
+                return
+            self.first_time = first[0]
+            for ts, channel, cid, data in itertools.chain((first,), frames):
                 n += 1
-                per_id[cid] = get_count(cid, 0) + 1
-                row = get_decoder(cid)
-                if row is not None:
-                    rows.append(row(ts, channel, data))
+                spec = get_spec(cid)
+                if spec is None:
+                    per_id[cid] = get_count(cid, 0) + 1
+                else:
+                    status = spec.check(data) if len(data) == spec.length else _BAD_DLC
+                    spec.counts[status] += 1
+                    key = (data, status)
+                    cache = caches[cid]
+                    text = cache.get(key)
+                    if text is None:
+                        if len(cache) >= _CACHE_PAYLOADS:
+                            cache.clear()
+                        if status > rejected_from or not spec.converts:
+                            text = spec.rejected_fmt % names[status]
+                        else:
+                            decoded = spec.decode(data)
+                            text = spec.ok_fmt % ((names[status],) + tuple([c(decoded) for c in spec.converts]))
+                        cache[key] = text
+                    append("%.6f,%s," % (ts, channel) + text)
                     if len(rows) >= _FLUSH_ROWS:
                         write(rows)
                         rows.clear()
@@ -725,6 +752,10 @@ class _DecodeLoop(_Loop):
             write(rows)
             self.frames = n
             self.last_time = ts if n else None
+            for spec in specs.values():
+                total = sum(spec.counts)
+                if total:
+                    per_id[spec.frame_id] = total
             if progress is not None:
                 progress(n, ts)
 
@@ -734,10 +765,13 @@ class _DecodeLoop(_Loop):
     def summary(self, paths: list[str], options: ReplayOptions, bad_lines: int) -> dict[str, Any]:
         e2e: dict[str, dict[str, int]] = {}
         rejected: dict[str, dict[str, int]] = {}
-        for (message, reason), count in sorted(self.statuses.items()):
-            e2e.setdefault(message, {})[reason] = count
-            if reason not in ("OK", "NOT_PROTECTED"):
-                rejected.setdefault(message, {})[reason] = count
+        for message, counts in sorted(self.counts.items()):
+            for status in sorted(E2EStatus):
+                count = counts[status]
+                if count:
+                    e2e.setdefault(message, {})[status.name] = count
+                    if not status.accepted:
+                        rejected.setdefault(message, {})[status.name] = count
         result = self._base_summary("decode-only", paths, options, bad_lines, self.per_id)
         result.update({"e2e": e2e, "e2e_rejections": rejected})
         return result

@@ -16,7 +16,8 @@ full replay
   core:  the Bridge alone (``on_raw`` + ``step`` on frames read beforehand, no I/O):
          the bound the core puts on any shell
 
-Rates are log lines (all frames of the log) per second of wall time.
+Rates are log lines (all frames of the log) per second, of wall time and of
+this process's CPU time (the fairer figure when other jobs share the machine).
 """
 
 from __future__ import annotations
@@ -63,11 +64,11 @@ def naive_decode(path: Path) -> int:
 
 
 def core_only(frames: list, period: float) -> tuple[float, float, int]:
-    """Bridge.on_raw and Bridge.step alone; (seconds in on_raw, seconds in step, cycles)."""
+    """Bridge.on_raw and Bridge.step alone; (cpu seconds in on_raw, in step, cycles)."""
     config = load_config(CONFIG)
     bridge = Bridge(config)
     on_raw, step = bridge.on_raw, bridge.step
-    clock = time.perf_counter
+    clock = time.process_time
     t0 = frames[0][0]
     k, next_t = 0, t0
     in_raw = in_step = 0.0
@@ -90,11 +91,14 @@ def core_only(frames: list, period: float) -> tuple[float, float, int]:
 
 
 def _best(fn: Callable[[], object], repeat: int) -> float:
-    best = float("inf")
+    """Best wall time of ``repeat`` runs; the best CPU time is left in ``_best.last_cpu``."""
+    best = cpu_best = float("inf")
     for _ in range(repeat):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         fn()
         best = min(best, time.perf_counter() - start)
+        cpu_best = min(cpu_best, time.process_time() - cpu)
+    _best.last_cpu = cpu_best  # type: ignore[attr-defined]
     return best
 
 
@@ -113,7 +117,7 @@ def _rss_of_run(log: Path, out: Path) -> float:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--minutes", type=float, default=60.0, help="simulated minutes of log (default: 60)")
-    parser.add_argument("--repeat", type=int, default=1, help="runs per contender; the best counts")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per contender; the best counts (default: 3)")
     parser.add_argument("--no-memory", action="store_true", help="skip the memory-vs-length check")
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
@@ -132,16 +136,21 @@ def main(argv: list[str] | None = None) -> int:
 
         print("\n== decode-only ==")
         ours = _best(lambda: replay([log], config, tmp / "dec", ReplayOptions(decode_only=True)), args.repeat)
+        ours_cpu = _best.last_cpu  # type: ignore[attr-defined]
         naive = _best(lambda: naive_decode(log), args.repeat)
-        figures["decode_ours"] = lines / ours
-        figures["decode_naive"] = lines / naive
-        figures["decode_ratio"] = naive / ours
-        print(f"  ours  replay --decode-only        {lines / ours:>12,.0f} frames/s  ({ours:.2f} s)")
-        print(f"  naive LogReader + decode_message  {lines / naive:>12,.0f} frames/s  ({naive:.2f} s)")
-        print(f"  ratio ours/naive                  {naive / ours:>12.2f} x   (goal >= {GOAL_DECODE_RATIO:g} x)")
+        naive_cpu = _best.last_cpu  # type: ignore[attr-defined]
+        figures.update({"decode_ours": lines / ours, "decode_naive": lines / naive, "decode_ratio": naive / ours,
+                        "decode_ours_cpu": lines / ours_cpu, "decode_naive_cpu": lines / naive_cpu,
+                        "decode_ratio_cpu": naive_cpu / ours_cpu})
+        print(f"  {'':38}{'wall':>12} {'cpu':>12}   frames/s")
+        print(f"  ours  replay --decode-only        {lines / ours:>16,.0f} {lines / ours_cpu:>12,.0f}")
+        print(f"  naive LogReader + decode_message  {lines / naive:>16,.0f} {lines / naive_cpu:>12,.0f}")
+        print(f"  ratio ours/naive                  {naive / ours:>15.2f}x {naive_cpu / ours_cpu:>11.2f}x"
+              f"   (goal >= {GOAL_DECODE_RATIO:g} x)")
 
         print("\n== full replay ==")
         full = _best(lambda: replay([log], config, tmp / "full"), args.repeat)
+        full_cpu = _best.last_cpu  # type: ignore[attr-defined]
         summary = json.loads((tmp / "full" / "summary.json").read_text())
         with CandumpReader(log) as reader:
             frames = list(reader.iter_raw(ids={m.frame_id for m in config.messages.values()}))
@@ -151,21 +160,25 @@ def main(argv: list[str] | None = None) -> int:
         core = in_raw + in_step
         figures.update({
             "full_ours": lines / full,
+            "full_ours_cpu": lines / full_cpu,
             "full_goal_ratio": lines / full / GOAL_FULL_RATE,
-            "core_only": lines / core,
+            "core_only_cpu": lines / core,
             "on_raw_us": in_raw / len(frames) * 1e6,
             "step_us": in_step / cycles * 1e6,
             "read_only": lines / read,
+            "read_only_cpu": lines / _best.last_cpu,  # type: ignore[attr-defined]
         })
-        print(f"  ours  replay                      {lines / full:>12,.0f} frames/s  ({full:.2f} s; "
-              f"{summary['cycles']:,} cycles, final state {summary['final_state']})")
+        print(f"  ours  replay                      {lines / full:>12,.0f} frames/s wall, "
+              f"{lines / full_cpu:,.0f} cpu  ({full:.2f} s; {summary['cycles']:,} cycles, "
+              f"final state {summary['final_state']})")
         print(f"        = {lines / full / (lines / info.seconds):,.0f} s of bus per second of replay; "
-              f"{lines / full / GOAL_FULL_RATE:.2f} x the goal of {GOAL_FULL_RATE:,.0f} frames/s")
-        print(f"  read  iter_raw(ids=...) only      {lines / read:>12,.0f} frames/s  ({read:.2f} s)")
-        print(f"  core  Bridge.on_raw + step only   {lines / core:>12,.0f} frames/s  ({core:.2f} s)")
+              f"{lines / full / GOAL_FULL_RATE:.2f} x the goal of {GOAL_FULL_RATE:,.0f} frames/s "
+              f"({lines / full_cpu / GOAL_FULL_RATE:.2f} x in cpu time)")
+        print(f"  read  iter_raw(ids=...) only      {lines / read:>12,.0f} frames/s wall")
+        print(f"  core  Bridge.on_raw + step only   {lines / core:>12,.0f} frames/s cpu  ({core:.2f} s)")
         print(f"        on_raw {in_raw / len(frames) * 1e6:.2f} us/frame x {len(frames):,} frames, "
               f"step {in_step / cycles * 1e6:.2f} us/cycle x {cycles:,} cycles")
-        print(f"        core share of ours: {core / full:.0%}")
+        print(f"        the core's share of ours (cpu): {core / full_cpu:.0%}")
         del frames
 
         if not args.no_memory:
