@@ -8,7 +8,8 @@
    10 ms (p50/p99/max), and the daemon's own cycle cost and wake-up jitter.
 2. Tight loop: one cycle's worth of received frames through Bridge.on_frame
    plus Bridge.step, engaged, without a bus (median/p99 in microseconds), and
-   each half alone.
+   each half alone; then the same with a 10 ms sleep before each cycle, as
+   in the daemon (caches gone cold: several times slower on a loaded VM).
 
 Goals: p99 period deviation < 1 ms on an idle machine, step + decode < 100 us
 median. The load average is printed: the figures mean little on a busy machine.
@@ -41,6 +42,7 @@ from dbw_bridge.runtime.status import percentile  # noqa: E402
 from dbw_bridge.safety import DbwState  # noqa: E402
 
 CONFIG = ROOT / "configs" / "reference.yaml"
+COLD_CYCLES = 300
 
 
 def _load() -> str:
@@ -103,6 +105,8 @@ def wall_clock(seconds: float) -> None:
           f"p99 {_us(timing['jitter_p99'])}  max {_us(timing['jitter_max'])}")
     print(f"  daemon cycle cost (drain+decode+step+send):     p50 {_us(timing['cost_p50'])}  "
           f"p99 {_us(timing['cost_p99'])}  max {_us(timing['cost_max'])}")
+    print(f"    of which drain+decode+step (no send):         p50 {_us(timing['core_p50'])}  "
+          f"p99 {_us(timing['core_p99'])}")
 
 
 def tight_loop(cycles: int) -> None:
@@ -113,7 +117,7 @@ def tight_loop(cycles: int) -> None:
     vehicle.inputs.target_speed = 10.0
     plan = vehicle._plan  # (name, frame_id, period, sender)
     per_cycle: list[list[can.Message]] = []
-    for k in range(cycles + 200):
+    for k in range(cycles + 200 + COLD_CYCLES):
         vehicle.inputs.engage_request = k >= 50
         per_cycle.append([vehicle.frame(name, fid, sender) for name, fid, period, sender in plan
                           if k % max(1, round(period / 0.01)) == 0])
@@ -125,7 +129,8 @@ def tight_loop(cycles: int) -> None:
     step: list[int] = []
     clock = time.perf_counter_ns
     gc.collect()
-    for k, frames in enumerate(per_cycle):
+    hot, rest = per_cycle[: cycles + 200], per_cycle[cycles + 200 :]
+    for k, frames in enumerate(hot):
         now = k * period
         t0 = clock()
         for msg in frames:
@@ -137,10 +142,21 @@ def tight_loop(cycles: int) -> None:
             both.append(t2 - t0)
             decode.append(t1 - t0)
             step.append(t2 - t1)
+    # the same, each cycle after a 10 ms sleep as in the daemon (cold caches, a woken CPU)
+    cold: list[int] = []
+    for k, frames in enumerate(rest, start=len(hot)):
+        time.sleep(period)
+        now = k * period
+        t0 = clock()
+        for msg in frames:
+            bridge.on_frame(msg, now)
+        bridge.step(now)
+        cold.append(clock() - t0)
     frames_per_cycle = statistics.mean(len(f) for f in per_cycle)
     print(f"tight loop: {cycles} cycles, {frames_per_cycle:.1f} frames per cycle, state {bridge.state.name}, "
           f"{sum(bridge.stats.rejected.values())} rejected")
-    for label, values in (("on_frame x cycle + step", both), ("on_frame x cycle", decode), ("step", step)):
+    for label, values in (("on_frame x cycle + step", both), ("on_frame x cycle", decode), ("step", step),
+                          ("both, 10 ms sleep before", cold)):
         print(f"  {label:<24} median {_us(statistics.median(values) / 1e9)}  p99 {_us(percentile(values, 0.99) / 1e9)}")
 
 
@@ -148,9 +164,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="wall-clock run length (default: %(default)s)")
     parser.add_argument("--cycles", type=int, default=20000, help="tight-loop cycles (default: %(default)s)")
+    parser.add_argument("--fifo", type=int, default=0, metavar="PRIORITY",
+                        help="run every thread under SCHED_FIFO at PRIORITY (needs CAP_SYS_NICE), as the "
+                        "systemd unit's CPUSchedulingPolicy=fifo would; 0: normal scheduling (default)")
     args = parser.parse_args(argv)
+    if args.fifo:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.fifo))  # threads started later inherit it
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    print(f"start: {_load()}; python-can {can.__version__}, Python {sys.version.split()[0]}")
+    policy = f"SCHED_FIFO {args.fifo}" if args.fifo else "normal scheduling"
+    print(f"start: {_load()}; {policy}; python-can {can.__version__}, Python {sys.version.split()[0]}")
     tight_loop(args.cycles)
     wall_clock(args.seconds)
     print(f"end:   {_load()}")

@@ -128,6 +128,7 @@ class Daemon:
         self._is_shutdown = False
         self._costs: deque[float] = deque(maxlen=self.options.window)
         self._jitter: deque[float] = deque(maxlen=self.options.window)
+        self._core_costs: deque[float] = deque(maxlen=self.options.window)  # drain + decode + step, no send
         self._limit_overrun = RateLimiter(1.0)
         self._limit_rx_error = RateLimiter(1.0)
         self._limit_tx_error = RateLimiter(1.0)
@@ -398,6 +399,7 @@ class Daemon:
             msg, when = rx.popleft()
             on_frame(msg, when if when < now else now)
         frames = bridge.step(now)
+        self._core_costs.append(self.clock.monotonic() - now)
         self._send(frames, now)
 
     def _send(self, frames: list[can.Message], now: float) -> None:
@@ -473,10 +475,17 @@ class Daemon:
         )
 
     def timing(self) -> dict[str, float]:
-        """Cycle cost and period deviation percentiles over the recent window [s]."""
+        """Cycle cost, its core part (drain, decode, step: no send) and wake-up jitter percentiles [s].
+
+        Over the last ``options.window`` cycles; jitter is the deviation of a
+        cycle's start from one period after the previous start.
+        """
         costs = list(self._costs)
+        core = list(self._core_costs)
         jitter = [abs(j) for j in self._jitter]
         return {
+            "core_p50": percentile(core, 0.5),
+            "core_p99": percentile(core, 0.99),
             "cost_p50": percentile(costs, 0.5),
             "cost_p99": percentile(costs, 0.99),
             "cost_max": max(costs, default=math.nan),
