@@ -1,0 +1,354 @@
+"""Recorded logs -> uniformly sampled time series for the calibration fit.
+
+The config says where everything is: the ``speed``, ``long_accel``, ``pitch``,
+``gear`` and ``direction`` input roles, and the pedal commands that were
+driven. Commands come from the bridge's own command frames (the
+``outputs.throttle`` / ``outputs.brake`` messages, ``command`` signal; only
+frames with ``enable`` = 1 count) or, for a drive by a human, from the
+vehicle's pedal reports (``driver_throttle_pedal`` / ``driver_brake_pedal``
+roles). ``command_pct = throttle - brake``.
+
+Every frame passes its message's E2E check first, as in the bridge; rejected
+frames are counted and skipped.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from dbw_bridge.calibrate.conf import CalibrationConf
+from dbw_bridge.calibrate.errors import CalibrationDataError
+from dbw_bridge.canlog import open_log
+from dbw_bridge.config import BridgeConfig
+from dbw_bridge.e2e import E2EReceiver, make_scheme
+from dbw_bridge.errors import ConfigError
+from dbw_bridge.inputs import build_rx_messages, decode_roles
+
+log = logging.getLogger(__name__)
+
+CommandSource = Literal["auto", "commands", "pedals"]
+COMMAND_SOURCES: tuple[str, ...] = ("auto", "commands", "pedals")
+
+#: Input roles the extraction reads (``speed`` is the only one it cannot do without).
+ROLES = ("speed", "long_accel", "imu_valid", "pitch", "gear", "direction",
+         "driver_throttle_pedal", "driver_brake_pedal")
+
+
+@dataclass
+class Segment:
+    """One stretch of a log without gaps, on a uniform time grid.
+
+    ``driven`` marks samples whose pedal command is known (commanded, enabled,
+    fresh, no driver override, in drive, moving forwards).
+    """
+
+    source: str
+    t: np.ndarray  #: [s], uniform, from the log's clock
+    speed: np.ndarray  #: [m/s]
+    accel: np.ndarray | None  #: IMU longitudinal acceleration [m/s^2], None when not mapped
+    pitch: np.ndarray  #: [rad], zeros when not mapped
+    command: np.ndarray  #: throttle - brake [%], NaN where unknown
+    driven: np.ndarray  #: bool
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+@dataclass
+class Extracted:
+    """The time series of all logs and what the extraction saw."""
+
+    segments: list[Segment]
+    command_source: str  #: "commands" or "pedals"
+    accel_source: str  #: "long_accel" or "speed"
+    frames: Counter[str] = field(default_factory=Counter)  #: message name -> frames read
+    rejected: Counter[str] = field(default_factory=Counter)  #: "message:status" -> frames refused
+
+    @property
+    def samples(self) -> int:
+        """Total samples over all segments."""
+        return sum(len(s) for s in self.segments)
+
+    @property
+    def driven_samples(self) -> int:
+        """Samples with a known, driven command."""
+        return int(sum(int(s.driven.sum()) for s in self.segments))
+
+
+def check_config(config: BridgeConfig, command_source: CommandSource = "auto") -> None:
+    """Raise :class:`ConfigError` when ``config`` cannot give what calibration needs.
+
+    Needs the ``speed`` role and a command source: both pedal outputs (for
+    ``commands``) or both driver pedal roles (for ``pedals``); ``auto`` needs one of them.
+    """
+    if command_source not in COMMAND_SOURCES:
+        raise ValueError(f"command_source must be one of {COMMAND_SOURCES}, got {command_source!r}")
+    where = config.source
+    if "speed" not in config.inputs:
+        raise ConfigError(f"{where}: inputs.speed: not mapped; calibration needs the vehicle speed")
+    has_outputs = "throttle" in config.outputs and "brake" in config.outputs
+    has_pedals = "driver_throttle_pedal" in config.inputs and "driver_brake_pedal" in config.inputs
+    if command_source == "commands" and not has_outputs:
+        missing = [r for r in ("throttle", "brake") if r not in config.outputs]
+        raise ConfigError(f"{where}: outputs.{missing[0]}: not mapped; --command-source commands needs "
+                          "the throttle and brake command messages")
+    if command_source == "pedals" and not has_pedals:
+        missing = [r for r in ("driver_throttle_pedal", "driver_brake_pedal") if r not in config.inputs]
+        raise ConfigError(f"{where}: inputs.{missing[0]}: not mapped; --command-source pedals needs "
+                          "the vehicle's throttle and brake pedal reports")
+    if command_source == "auto" and not (has_outputs or has_pedals):
+        raise ConfigError(f"{where}: neither outputs.throttle/outputs.brake nor inputs.driver_throttle_pedal/"
+                          "driver_brake_pedal are mapped: calibration needs the pedal commands that were driven")
+
+
+class _Series:
+    """Timestamped values of one quantity, collected frame by frame."""
+
+    __slots__ = ("t", "v")
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.v: list[float] = []
+
+    def add(self, t: float, value: float) -> None:
+        self.t.append(t)
+        self.v.append(value)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        t = np.asarray(self.t, dtype=float)
+        v = np.asarray(self.v, dtype=float)
+        if len(t) > 1 and np.any(np.diff(t) < 0):
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], v[order]
+        return t, v
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+_GEAR_CODES = {"park": 0.0, "reverse": 1.0, "neutral": 2.0, "drive": 3.0, "invalid": 4.0}
+_DIRECTION_CODES = {"standstill": 0.0, "forward": 1.0, "reverse": 2.0, "invalid": 3.0}
+
+
+def _read_log(path: Path, config: BridgeConfig, skip_bad_lines: bool, channel: str | None,
+              frames: Counter[str], rejected: Counter[str]) -> dict[str, _Series]:
+    """Decode one log into per-quantity series (roles, and the pedal outputs' command/enable)."""
+    rx = build_rx_messages(config)
+    series: dict[str, _Series] = {name: _Series() for name in (*ROLES, "throttle", "brake")}
+    tx: dict[int, tuple[str, str, str, E2EReceiver]] = {}
+    for role in ("throttle", "brake"):
+        out = config.outputs.get(role)
+        if out is None:
+            continue
+        message = config.messages[out.message]
+        scheme = make_scheme(message.e2e, message.length, **message.e2e_options)
+        receiver = E2EReceiver(scheme, message.frame_id, max_counter_delta=message.max_counter_delta)
+        tx[out.frame_id] = (role, out.signals["command"], out.signals["enable"], receiver)
+    decode = config.codec.decode
+    wanted = set(ROLES)
+    with open_log(path, skip_bad_lines=skip_bad_lines) as reader:
+        for frame in reader:
+            if frame.is_error or frame.is_remote or (channel and frame.channel != channel):
+                continue
+            fid = frame.arbitration_id
+            t = frame.timestamp
+            message = rx.get(fid)
+            if message is not None:
+                frames[message.name] += 1
+                status, values = decode_roles(config, message, frame.data)
+                if values is None:
+                    rejected[f"{message.name}:{status.name}"] += 1
+                    continue
+                if values.get("imu_valid") is False:
+                    values.pop("long_accel", None)
+                    values.pop("pitch", None)
+                for role, value in values.items():
+                    if role not in wanted:
+                        continue
+                    if role == "gear":
+                        value = _GEAR_CODES.get(str(value), 4.0)
+                    elif role == "direction":
+                        value = _DIRECTION_CODES.get(str(value), 3.0)
+                    elif isinstance(value, bool):
+                        value = float(value)
+                    series[role].add(t, float(value))
+                continue
+            out = tx.get(fid)
+            if out is not None:
+                role, command_signal, enable_signal, receiver = out
+                frames[config.outputs[role].message] += 1
+                status = receiver.check(frame.data)
+                if not status.accepted:
+                    rejected[f"{config.outputs[role].message}:{status.name}"] += 1
+                    continue
+                decoded = decode(fid, frame.data)
+                enabled = decoded[enable_signal] == 1
+                series[role].add(t, float(decoded[command_signal]) if enabled else math.nan)
+        bad = getattr(reader, "bad_lines", 0)
+        if bad:
+            log.warning("%s: %d malformed lines skipped", path, bad)
+    return series
+
+
+def _hold(t_src: np.ndarray, v_src: np.ndarray, t: np.ndarray, max_age: float) -> np.ndarray:
+    """Zero-order hold of ``v_src`` onto ``t``; NaN where the last value is older than ``max_age``."""
+    out = np.full(len(t), np.nan)
+    if len(t_src) == 0:
+        return out
+    idx = np.searchsorted(t_src, t + 1e-9, side="right") - 1
+    ok = idx >= 0
+    age = np.where(ok, t - t_src[np.clip(idx, 0, None)], np.inf)
+    ok &= age <= max_age
+    out[ok] = v_src[idx[ok]]
+    return out
+
+
+def _interp(t_src: np.ndarray, v_src: np.ndarray, t: np.ndarray, max_gap: float) -> np.ndarray:
+    """Linear interpolation onto ``t``; NaN where the neighbouring samples are more than ``max_gap`` apart."""
+    out = np.full(len(t), np.nan)
+    if len(t_src) < 2:
+        return out
+    out[:] = np.interp(t, t_src, v_src)
+    j = np.searchsorted(t_src, t, side="left")
+    lo = np.clip(j - 1, 0, len(t_src) - 1)
+    hi = np.clip(j, 0, len(t_src) - 1)
+    nearest = np.minimum(np.abs(t - t_src[lo]), np.abs(t_src[hi] - t))
+    span = t_src[hi] - t_src[lo]
+    bad = (nearest > max_gap) | (span > max_gap) | (t < t_src[0] - max_gap) | (t > t_src[-1] + max_gap)
+    out[bad] = np.nan
+    return out
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``[start, end)`` index ranges where ``mask`` is true."""
+    if not mask.any():
+        return []
+    padded = np.concatenate(([False], mask, [False]))
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def extract(paths: Sequence[str | Path], config: BridgeConfig, conf: CalibrationConf | None = None,
+            command_source: CommandSource = "auto", skip_bad_lines: bool = False,
+            channel: str | None = None) -> Extracted:
+    """Read ``paths`` (any format :func:`~dbw_bridge.canlog.open_log` reads) into segments.
+
+    Each log is its own set of segments (logs of different drives may
+    overlap in time). A segment ends where the speed, or the mapped
+    acceleration, is silent for more than ``conf.max_gap_s``.
+
+    :raises ConfigError: the config lacks the speed role or a command source.
+    :raises CalibrationDataError: a log has no speed frames, or no log holds
+        driven commands; the message names the message and signal missing.
+    :raises LogFormatError, OSError: a log cannot be read.
+    """
+    conf = conf or CalibrationConf()
+    check_config(config, command_source)
+    if not paths:
+        raise ValueError("no logs given")
+    frames: Counter[str] = Counter()
+    rejected: Counter[str] = Counter()
+    per_log = [(Path(p), _read_log(Path(p), config, skip_bad_lines, channel, frames, rejected)) for p in paths]
+
+    speed_cfg = config.inputs["speed"]
+    for path, series in per_log:
+        if len(series["speed"]) < 2:
+            raise CalibrationDataError(
+                f"{path}: no {speed_cfg.message}.{speed_cfg.signals[0]} frames (inputs.speed) that pass their "
+                f"E2E check; calibration needs the vehicle speed")
+
+    has_commands = any(np.isfinite(s["throttle"].v).any() or np.isfinite(s["brake"].v).any()
+                       for _, s in per_log if len(s["throttle"]) or len(s["brake"]))
+    has_pedals = any(len(s["driver_throttle_pedal"]) and (np.asarray(s["driver_throttle_pedal"].v) > 0).any()
+                     for _, s in per_log)
+    source = command_source
+    if source == "auto":
+        source = "commands" if has_commands else ("pedals" if has_pedals else "commands")
+    if source == "commands" and not has_commands:
+        names = " / ".join(f"{config.outputs[r].message}.{config.outputs[r].signals['command']}"
+                           for r in ("throttle", "brake") if r in config.outputs)
+        enables = " / ".join(f"{config.outputs[r].message}.{config.outputs[r].signals['enable']}"
+                             for r in ("throttle", "brake") if r in config.outputs)
+        hint = "" if command_source == "commands" else (
+            "; nor do the driver pedal reports (inputs.driver_throttle_pedal) show any throttle")
+        raise CalibrationDataError(
+            f"{', '.join(str(p) for p, _ in per_log)}: no driven pedal commands: no {names} frames with "
+            f"{enables} = 1 (outputs.throttle, outputs.brake){hint}")
+    if source == "pedals" and not has_pedals:
+        cfg = config.inputs["driver_throttle_pedal"]
+        raise CalibrationDataError(
+            f"{', '.join(str(p) for p, _ in per_log)}: no throttle in {cfg.message}.{cfg.signals[0]} "
+            "(inputs.driver_throttle_pedal): the pedal reports show no calibration drive")
+
+    use_imu = "long_accel" in config.inputs and any(len(s["long_accel"]) >= 2 for _, s in per_log)
+    if "long_accel" in config.inputs and not use_imu:
+        log.warning("no %s frames (inputs.long_accel): acceleration from differentiated speed",
+                    config.inputs["long_accel"].message)
+    if "pitch" not in config.inputs:
+        log.warning("inputs.pitch not mapped: assuming a flat road (no slope correction)")
+
+    segments: list[Segment] = []
+    dt = conf.sample_period_s
+    gap = conf.max_gap_s
+    for path, series in per_log:
+        t_speed, v_speed = series["speed"].arrays()
+        grid = np.arange(t_speed[0], t_speed[-1] + 0.5 * dt, dt)
+        speed = _interp(t_speed, v_speed, grid, gap)
+        accel = None
+        if use_imu:
+            accel = _interp(*series["long_accel"].arrays(), grid, gap)
+        present = np.isfinite(speed) if accel is None else np.isfinite(speed) & np.isfinite(accel)
+        pitch = np.zeros(len(grid))
+        if len(series["pitch"]) >= 2:
+            pitch = _interp(*series["pitch"].arrays(), grid, gap)
+            present &= np.isfinite(pitch)
+        if source == "commands":
+            throttle = _hold(*series["throttle"].arrays(), grid, gap) if "throttle" in config.outputs else 0.0
+            brake = _hold(*series["brake"].arrays(), grid, gap) if "brake" in config.outputs else 0.0
+            command = throttle - brake
+            for role in ("driver_throttle_pedal", "driver_brake_pedal"):
+                if len(series[role]):
+                    pedal = _hold(*series[role].arrays(), grid, max(gap, 0.5))
+                    command = np.where(pedal > 0, np.nan, command)  # the driver's pedal overrides
+        else:
+            throttle = _hold(*series["driver_throttle_pedal"].arrays(), grid, gap)
+            brake = _hold(*series["driver_brake_pedal"].arrays(), grid, gap)
+            command = throttle - brake
+        driven = np.isfinite(command)
+        if len(series["gear"]):
+            gear = _hold(*series["gear"].arrays(), grid, max(gap, 1.0))
+            driven &= gear == _GEAR_CODES["drive"]
+        if len(series["direction"]):
+            direction = _hold(*series["direction"].arrays(), grid, max(gap, 1.0))
+            driven &= direction != _DIRECTION_CODES["reverse"]
+        for start, end in _runs(present):
+            if end - start < 2:
+                continue
+            sl = slice(start, end)
+            segments.append(Segment(
+                source=str(path), t=grid[sl], speed=speed[sl],
+                accel=None if accel is None else accel[sl], pitch=pitch[sl],
+                command=command[sl], driven=driven[sl] & present[sl]))
+        log.info("%s: %.1f s of data in %d segment(s)", path, (len(grid) - 1) * dt,
+                 sum(1 for s in segments if s.source == str(path)))
+    result = Extracted(segments, source, "long_accel" if use_imu else "speed", frames, rejected)
+    if result.driven_samples == 0:
+        raise CalibrationDataError(
+            f"{', '.join(str(p) for p, _ in per_log)}: the {source} never overlap the speed"
+            f"{' and acceleration' if use_imu else ''} reports in drive: no driven samples")
+    for key, count in sorted(rejected.items()):
+        log.warning("%d frames of %s rejected by their E2E check", count, key.replace(":", " (") + ")")
+    return result
+
+
+def iter_driven(segments: Iterable[Segment]) -> Iterable[Segment]:
+    """The segments that hold at least one driven sample."""
+    return (s for s in segments if s.driven.any())

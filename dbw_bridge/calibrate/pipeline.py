@@ -1,0 +1,47 @@
+"""Logs -> table: :func:`calibrate` chains extraction and fit; :func:`write_table` writes the CSV atomically."""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+
+from dbw_bridge.calibrate.conf import CalibrationConf
+from dbw_bridge.calibrate.extract import CommandSource, extract
+from dbw_bridge.calibrate.fit import FitResult, fit_table
+from dbw_bridge.config import BridgeConfig
+from dbw_bridge.control.calibration import CSV_COLUMNS, CalibrationTable
+from dbw_bridge.fileio import atomic_write
+
+
+def calibrate(paths: Sequence[str | Path], config: BridgeConfig, conf: CalibrationConf | None = None,
+              command_source: CommandSource = "auto", skip_bad_lines: bool = False,
+              channel: str | None = None) -> FitResult:
+    """Fit a calibration table to the calibration drive(s) in ``paths``.
+
+    :raises ConfigError: the config lacks the speed role or a command source.
+    :raises CalibrationDataError: a needed signal is missing from the logs, or
+        there is too little steady data, or data at one speed only.
+    """
+    conf = conf or CalibrationConf()
+    data = extract(paths, config, conf, command_source=command_source, skip_bad_lines=skip_bad_lines,
+                   channel=channel)
+    source = ", ".join(str(p) for p in paths)
+    return fit_table(data, conf, source=source)
+
+
+def write_table(points: Sequence[tuple[float, float, float]], path: str | Path) -> CalibrationTable:
+    """Write ``points`` as ``speed_mps,accel_mps2,command_pct`` CSV, atomically, after validating them.
+
+    The rows are checked with :meth:`CalibrationTable.from_points` on exactly
+    the text that is written, so a table that would not load is never written.
+
+    :raises CalibrationError: the points do not form a valid table (nothing is written).
+    """
+    rows = [(f"{s:g}", f"{a:.4f}", f"{c:g}") for s, a, c in points]
+    table = CalibrationTable.from_points([tuple(float(v) for v in r) for r in rows], source=str(path))
+    with atomic_write(path) as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(CSV_COLUMNS)
+        writer.writerows(rows)
+    return table

@@ -1,0 +1,66 @@
+"""``dbw-bridge sim calibrate-drive``: a calibration drive on the simulated vehicle, logged to ``DIR/bus.log``.
+
+The bridge side is :class:`~dbw_bridge.sim.calibration_drive.CalibrationDriver`:
+throttle and brake steps at a ladder of speeds. The log is what
+``dbw-bridge calibrate`` reads. ``add_calibrate_drive_subparser`` registers
+the parser under the ``sim`` command's subparsers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+from pathlib import Path
+
+from dbw_bridge.errors import ConfigError
+from dbw_bridge.sim.calibration_drive import FULL_PROGRAMME, QUICK_PROGRAMME, run_calibration_drive
+
+log = logging.getLogger(__name__)
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def add_calibrate_drive_subparser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "calibrate-drive",
+        help="drive the simulated vehicle through a calibration drive and log the bus",
+        description="Throttle and brake steps at a ladder of speeds on the simulated reference vehicle "
+                    "(with sensor noise and actuator lags); writes DIR/bus.log (candump -L) for "
+                    "`dbw-bridge calibrate`.",
+    )
+    parser.add_argument("--out", default="out/calibration-drive", metavar="DIR",
+                        help="output directory (default: %(default)s)")
+    parser.add_argument("--quick", action="store_true",
+                        help="a coarse programme (3 speeds, 10 steps each, ~6 simulated minutes)")
+    parser.add_argument("--speeds", type=_floats, metavar="V,V,...", help="ladder speeds [m/s]")
+    parser.add_argument("--commands", type=_floats, metavar="C,C,...",
+                        help="command steps [%%] at each speed, throttle > 0 > brake")
+    parser.add_argument("--hold", type=float, metavar="S", help="how long each step is held [s]")
+    parser.add_argument("--grade", type=float, default=0.0, help="constant road grade, rise/run (default: 0)")
+    parser.add_argument("--seed", type=int, default=0, help="sensor noise seed (default: %(default)s)")
+    parser.add_argument("--no-noise", action="store_true", help="no sensor noise")
+    parser.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    programme = QUICK_PROGRAMME if args.quick else FULL_PROGRAMME
+    changes = {k: v for k, v in (("speeds_mps", args.speeds), ("commands_pct", args.commands),
+                                 ("hold_s", args.hold)) if v is not None}
+    try:
+        programme = dataclasses.replace(programme, **changes)
+    except ValueError as error:
+        raise ConfigError(f"calibrate-drive: {error}") from error
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = run_calibration_drive(out / "bus.log", seed=args.seed, noise=not args.no_noise,
+                                   programme=programme, grade=args.grade)
+    print(f"calibration drive: {len(result.steps)} steps ({result.skipped} skipped), "
+          f"{result.duration_s:.0f} s simulated, {result.frames} frames")
+    print(f"wrote {result.log_path}")
+    return 0 if result.finished and not result.skipped else 1
