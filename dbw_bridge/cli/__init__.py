@@ -26,6 +26,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "dbw_bridge.cli.decode",
     "dbw_bridge.cli.run",
     "dbw_bridge.cli.replay",
+    "dbw_bridge.cli.calibrate",
 )
 
 EXIT_OK = 0
