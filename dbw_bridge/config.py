@@ -13,6 +13,7 @@ the key path and what is wrong, e.g.::
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -319,10 +320,15 @@ def config_from_mapping(
 
     bus = from_mapping(BusConfig, _prefixed(loader, top.get("bus"), "bus"), f"{source}: bus")
     safety = from_mapping(SafetyConf, _prefixed(loader, top.get("safety"), "safety"), f"{source}: safety")
+    control_section = loader.mapping(top.get("control"), "control")
     try:
-        control = LonControllerConf.from_mapping(loader.mapping(top.get("control"), "control"), where="control")
+        control = LonControllerConf.from_mapping(control_section, where="control")
     except ConfigError as error:
         raise ConfigError(f"{source}: {error}") from error
+    if "ts" not in control_section:
+        control = dataclasses.replace(control, ts=cycle_time)
+    elif abs(control.ts - cycle_time) > 1e-12:
+        raise loader.fail("control.ts", f"{control.ts} s differs from cycle_time {cycle_time} s (leave it out)")
 
     inputs = _load_inputs(loader, catalog, top.get("inputs"), safety)
     outputs = _load_outputs(loader, catalog, top.get("outputs"), cycle_time)
@@ -550,8 +556,8 @@ def _load_messages(loader: _Loader, codec: _Catalog, section: Any, used: set[str
         except (TypeError, ValueError) as error:
             raise loader.fail(f"{where}.options", str(error)) from error
         delta = spec.get("max_counter_delta", 1)
-        if isinstance(delta, bool) or not isinstance(delta, int) or not 1 <= delta <= 14:
-            raise loader.fail(f"{where}.max_counter_delta", f"expected an integer within 1..14, got {delta!r}")
+        if isinstance(delta, bool) or not isinstance(delta, int) or not 1 <= delta <= 15:
+            raise loader.fail(f"{where}.max_counter_delta", f"expected an integer within 1..15, got {delta!r}")
         result[name] = MessageConfig(
             name=name,
             frame_id=layout.frame_id,
