@@ -1,0 +1,38 @@
+"""The simulator: a virtual CAN network, the reference vehicle and planner, faults and metrics.
+
+- :mod:`~dbw_bridge.sim.network`: :class:`SimNetwork`, the :class:`Node` protocol, :func:`load_node_class`
+- :mod:`~dbw_bridge.sim.faults`: Drop, Delay, CorruptByte, FreezeCounter, StopNode; bus-load accounting
+- :mod:`~dbw_bridge.sim.vehicle_model`: :class:`VehicleModel`, :class:`VehicleParams` (pure physics)
+- :mod:`~dbw_bridge.sim.vehicle`: :class:`SimVehicle`, the vehicle's CAN node
+- :mod:`~dbw_bridge.sim.profile`, :mod:`~dbw_bridge.sim.planner`: :class:`SpeedProfile`, :class:`SimPlanner`
+- :mod:`~dbw_bridge.sim.metrics`: :class:`TraceRecorder` and the bench metrics
+- :mod:`~dbw_bridge.sim.calibration_gen`: the reference calibration table from the model
+
+See ``docs/sim.md``.
+"""
+
+from dbw_bridge.sim.faults import BusLoadMeter, CorruptByte, Delay, Drop, Fault, FreezeCounter, StopNode
+from dbw_bridge.sim.network import Node, SimNetwork, load_node_class, periodic_wakeup
+from dbw_bridge.sim.profile import NO_STOP_DISTANCE, SpeedProfile, builtin_profile
+from dbw_bridge.sim.vehicle_model import Gear, VehicleModel, VehicleParams, steady_state_accel
+
+__all__ = [
+    "NO_STOP_DISTANCE",
+    "BusLoadMeter",
+    "CorruptByte",
+    "Delay",
+    "Drop",
+    "Fault",
+    "FreezeCounter",
+    "Gear",
+    "Node",
+    "SimNetwork",
+    "SpeedProfile",
+    "StopNode",
+    "VehicleModel",
+    "VehicleParams",
+    "builtin_profile",
+    "load_node_class",
+    "periodic_wakeup",
+    "steady_state_accel",
+]

@@ -71,7 +71,7 @@ FAULT_KINDS: dict[str, type[sim_faults.Fault]] = {
 }
 
 TOP_LEVEL_KEYS = ("name", "description", "config", "duration", "seed", "profile", "profile_start", "engage_at",
-                  "tail", "vehicle", "planner", "bridge", "overrides", "driver", "faults", "expect")
+                  "engage_gaps", "tail", "vehicle", "planner", "bridge", "overrides", "driver", "faults", "expect")
 
 
 @dataclass(frozen=True)
@@ -166,6 +166,7 @@ class Scenario:
     profile: str = "urban"  # built-in name or CSV path
     profile_start: float | None = None  # profile time 0 at this sim time (None: engage_at)
     engage_at: float = 1.0
+    engage_gaps: tuple[tuple[float, float], ...] = ()  # the planner drops ENGAGE_REQUEST in each [t0, t1)
     tail: float = 3.0
     vehicle: NodeSpec = field(default_factory=lambda: NodeSpec(DEFAULT_VEHICLE))
     planner: NodeSpec = field(default_factory=lambda: NodeSpec(DEFAULT_PLANNER))
@@ -182,10 +183,20 @@ class Scenario:
 
     @property
     def fault_onsets(self) -> tuple[float, ...]:
-        """Onsets of the injected faults and of the driver's actions after engagement, sorted [s]."""
+        """Onsets of the injected faults and of the driver's overrides, sorted [s].
+
+        A driver event is an override when it starts after ``engage_at`` and
+        outside every engage gap (braking while the planner has released the
+        bridge, e.g. for a gear change, is not).
+        """
         times = [f.start for f in self.faults]
-        times += [e.start for e in self.driver if e.start >= self.engage_at]
+        times += [e.start for e in self.driver
+                  if e.start >= self.engage_at and not self.in_gap(e.start)]
         return tuple(sorted(times))
+
+    def in_gap(self, t: float, margin: float = 0.0) -> bool:
+        """Whether ``t`` falls in an engage gap (extended by ``margin`` at its end)."""
+        return any(t0 <= t < t1 + margin for t0, t1 in self.engage_gaps)
 
     def with_overrides(self, **changes: Any) -> Scenario:
         """A copy with fields replaced (e.g. ``duration=20.0`` for a short test run)."""
@@ -273,6 +284,7 @@ def scenario_from_mapping(document: Any, source: str = "<scenario>", base: Path 
         profile=profile,
         profile_start=number("profile_start", None, minimum=0.0),
         engage_at=number("engage_at", 1.0, minimum=0.0),  # type: ignore[arg-type]
+        engage_gaps=_gaps(document.get("engage_gaps"), fail),
         tail=number("tail", 3.0, minimum=0.0),  # type: ignore[arg-type]
         vehicle=_node(document.get("vehicle"), "vehicle", DEFAULT_VEHICLE, fail),
         planner=_node(document.get("planner"), "planner", DEFAULT_PLANNER, fail),
@@ -291,6 +303,21 @@ def _mapping_or_empty(value: Any, where: str, fail: Any) -> Mapping[str, Any]:
     if not isinstance(value, Mapping):
         raise fail(where, f"expected a mapping, got {value!r}")
     return value
+
+
+def _gaps(value: Any, fail: Any) -> tuple[tuple[float, float], ...]:
+    if value is None:
+        return ()
+    if not isinstance(value, list):
+        raise fail("engage_gaps", f"expected [[t0, t1], ...], got {value!r}")
+    gaps = []
+    for i, item in enumerate(value):
+        ok = isinstance(item, list) and len(item) == 2 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in item)
+        if not ok or not item[0] < item[1]:
+            raise fail(f"engage_gaps[{i}]", f"expected [t0, t1] with t0 < t1, got {item!r}")
+        gaps.append((float(item[0]), float(item[1])))
+    return tuple(gaps)
 
 
 def _node(value: Any, where: str, default_cls: str, fail: Any) -> NodeSpec:

@@ -59,7 +59,7 @@ class Gear(IntEnum):
 class VehicleParams:
     """Physical parameters; the defaults describe a mid-size petrol car with an automatic gearbox.
 
-    With the defaults the top speed on the flat is about 59 m/s (power
+    With the defaults the top speed on the flat is about 60 m/s (power
     limited), coasting from 20 m/s decelerates at about 0.2 m/s^2, full brake
     gives about 6.3 m/s^2 and idle creep settles at about 1.6 m/s.
     """

@@ -1,0 +1,927 @@
+"""The bench: the bridge in closed loop with a simulated vehicle and planner, measured from the bus.
+
+:func:`run_bench` builds the three nodes of a :class:`~dbw_bridge.sim.scenario.Scenario`
+on a :class:`~dbw_bridge.sim.network.SimNetwork`, injects its faults, runs it on
+virtual time (or paced to the wall clock with ``realtime``) and writes:
+
+- ``bus.log``: every delivered frame, candump ``-L``, virtual timestamps;
+- ``signals.csv``: one row per bridge cycle from :attr:`Bridge.last_cycle`;
+- ``metrics.json``: every metric, the threshold checks and the bridge's events;
+- ``report.png``: see :mod:`dbw_bridge.sim.report` (skipped without matplotlib).
+
+Metrics come from the bus traffic only (a :class:`~dbw_bridge.sim.metrics.TraceRecorder`
+tap), so they hold for any vehicle node. They are computed in chunks of
+virtual time with a little context carried over, and the recorder is trimmed
+after each chunk, so memory stays flat however long the drive (an 8-hour run
+is as small as a 2-minute one). Within each chunk the definitions are those of
+:mod:`dbw_bridge.sim.metrics`; ``tests/sim/test_bench.py`` checks that the
+chunked numbers equal :func:`~dbw_bridge.sim.metrics.summarize` on a whole trace.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import inspect
+import json
+import logging
+import math
+import resource
+import time
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import IO, Any
+
+import can
+import numpy as np
+
+from dbw_bridge.bridge import Bridge, Event
+from dbw_bridge.canlog import CandumpWriter, Frame
+from dbw_bridge.codec import DbcCodec
+from dbw_bridge.config import BridgeConfig, load_config
+from dbw_bridge.errors import ConfigError
+from dbw_bridge.fileio import atomic_write
+from dbw_bridge.safety import DbwState
+from dbw_bridge.sim import metrics as M
+from dbw_bridge.sim.faults import BusLoadMeter
+from dbw_bridge.sim.network import SimNetwork, load_node_class
+from dbw_bridge.sim.planner import SimPlanner, load_profile
+from dbw_bridge.sim.profile import SpeedProfile
+from dbw_bridge.sim.scenario import Expect, Scenario
+from dbw_bridge.sim.vehicle_model import VehicleParams
+
+__all__ = ["BenchResult", "Check", "ScenarioPlanner", "StreamingMetrics", "build_network", "run_bench"]
+
+log = logging.getLogger(__name__)
+
+KMH = 3.6
+#: Virtual seconds simulated between two metric updates (and progress reports).
+CHUNK_S = 5.0
+#: Context kept before the evaluated part of the trace [s] (band window, targets, jerk stencil).
+CONTEXT_S = 2.5
+#: A stop's leg longer than this is not kept for the stop-position metric [s].
+MAX_LEG_S = 900.0
+#: Names of the DBW states by value.
+STATE_NAMES = {s.value: s.name for s in DbwState}
+
+ProgressFn = Callable[[float, float], None]
+
+
+# --- the planner with an engagement schedule ------------------------------------------
+
+
+class ScenarioPlanner(SimPlanner):
+    """:class:`SimPlanner` that also drops ENGAGE_REQUEST during ``engage_gaps``.
+
+    A gap ``[t0, t1)`` lets the vehicle change gear (the bridge may not be
+    engaged across a gear change); the rising edge at ``t1`` engages again.
+
+    :param engage_gaps: ``[(t0, t1), ...]`` [s] in which the request is low.
+    """
+
+    def __init__(self, *args: Any, engage_gaps: Sequence[Sequence[float]] = (), **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        gaps = []
+        for gap in engage_gaps:
+            t0, t1 = (float(x) for x in gap)
+            if not t0 < t1:
+                raise ValueError(f"engage_gaps: {t0} is not before {t1}")
+            gaps.append((t0, t1))
+        self.engage_gaps = tuple(gaps)
+
+    def engage_request(self, now: float) -> bool:
+        """High from ``engage_at`` until ``disengage_at``, except inside a gap."""
+        if not super().engage_request(now):
+            return False
+        return not any(t0 <= now < t1 for t0, t1 in self.engage_gaps)
+
+
+# --- building the network ----------------------------------------------------------------
+
+
+def _construct(cls_path: str, role: str, offered: Mapping[str, Any], needed: Sequence[str],
+               params: Mapping[str, Any], source: str) -> Any:
+    """Instantiate a node: scenario ``params`` plus the offered keywords its signature accepts."""
+    try:
+        cls = load_node_class(cls_path)
+    except ValueError as error:
+        raise ConfigError(f"{source}: {role}.class: {error}") from None
+    try:
+        signature = inspect.signature(cls)
+        accepts_any = any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values())
+        accepted = set(signature.parameters)
+    except (TypeError, ValueError):
+        accepts_any, accepted = True, set()
+    kwargs = {k: v for k, v in offered.items() if accepts_any or k in accepted}
+    for key in needed:
+        if key not in kwargs:
+            raise ConfigError(f"{source}: {role}: {cls_path} does not take {key!r}, which the scenario needs")
+    kwargs.update(params)
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"{source}: {role}.params: {cls_path}: {error}") from None
+
+
+def _grade_source(scenario: Scenario, profile: SpeedProfile) -> float | Callable[[float], float]:
+    grade = scenario.overrides.grade
+    if grade == "profile":
+        return profile.grade_at_position
+    if isinstance(grade, tuple):
+        xs = [x for x, _ in grade]
+        gs = [g for _, g in grade]
+        return lambda position: float(np.interp(position, xs, gs))
+    return float(grade)  # type: ignore[arg-type]
+
+
+def _vehicle_params(scenario: Scenario) -> VehicleParams | Mapping[str, Any] | None:
+    base = scenario.vehicle.params.get("params")
+    o = scenario.overrides
+    if o.mass_scale == 1.0 and o.extra_dead_time_s == 0.0:
+        return base
+    if base is None:
+        p = VehicleParams()
+    elif isinstance(base, VehicleParams):
+        p = base
+    else:
+        try:
+            p = VehicleParams(**base)
+        except (TypeError, ValueError) as error:
+            raise ConfigError(f"{scenario.source}: vehicle.params.params: {error}") from None
+    values = {f.name: getattr(p, f.name) for f in fields(VehicleParams)}
+    values["mass_kg"] *= o.mass_scale
+    values["throttle_dead_time_s"] += o.extra_dead_time_s
+    values["brake_dead_time_s"] += o.extra_dead_time_s
+    return VehicleParams(**values)
+
+
+@dataclass
+class BenchNetwork:
+    """The built closed loop: network, nodes and what the bench measures with."""
+
+    network: SimNetwork
+    config: BridgeConfig
+    profile: SpeedProfile
+    duration: float
+    bridge_node: Any
+    fault_onsets: tuple[float, ...]
+    engage_gaps: tuple[tuple[float, float], ...] = ()
+
+
+def build_network(scenario: Scenario, profile: str | Path | SpeedProfile | None = None,
+                  duration: float | None = None, on_cycle: Callable[[Bridge, float], None] | None = None,
+                  config: BridgeConfig | None = None) -> BenchNetwork:
+    """The scenario's nodes and faults on a :class:`SimNetwork` (not started).
+
+    :param profile: replaces the scenario's profile (``--cycle``).
+    :param duration: replaces the scenario's duration.
+    :raises ConfigError: a bad profile, node class, node parameter or fault.
+    """
+    source = scenario.source
+    if config is None:
+        config = load_config(scenario.config)
+    try:
+        prof = load_profile(profile if profile is not None else scenario.profile)
+    except (ValueError, OSError) as error:
+        raise ConfigError(f"{source}: profile: {error}") from None
+    start = scenario.start_of_profile
+    if duration is None:
+        duration = scenario.duration if scenario.duration is not None else start + prof.duration + scenario.tail
+    dbc = config.dbc_path
+
+    offered: dict[str, Any] = {"dbc": dbc, "seed": scenario.seed}
+    needed: list[str] = []
+    vehicle_params = dict(scenario.vehicle.params)
+    if scenario.driver:
+        offered["driver_events"] = tuple(scenario.driver) + tuple(vehicle_params.pop("driver_events", ()))
+        needed.append("driver_events")
+    params = _vehicle_params(scenario)
+    if params is not None:
+        vehicle_params.pop("params", None)
+        offered["params"] = params
+    if scenario.overrides.grade != 0.0:
+        offered["grade"] = _grade_source(scenario, prof)
+        needed.append("grade")
+    if not scenario.overrides.is_default:
+        needed += [k for k in ("params",) if params is not None]
+    vehicle = _construct(scenario.vehicle.cls, "vehicle", offered, needed, vehicle_params, source)
+    planner = _construct(scenario.planner.cls, "planner",
+                         {"profile": prof, "dbc": dbc, "engage_at": scenario.engage_at, "time_offset_s": start,
+                          "engage_gaps": scenario.engage_gaps},
+                         ["profile"] + (["engage_gaps"] if scenario.engage_gaps else []), scenario.planner.params,
+                         source)
+    bridge_node = _construct(scenario.bridge.cls, "bridge",
+                             {"config": config, "on_cycle": on_cycle, "log_events": False},
+                             ["config"], scenario.bridge.params, source)
+
+    faults = []
+    for spec in scenario.faults:
+        ids: list[int] = []
+        for name in spec.messages:
+            if name not in config.codec:
+                raise ConfigError(f"{source}: {spec.where}.message: {name!r} is not a message of {config.dbc_path}")
+            ids.append(config.codec.message(name).frame_id)
+        faults.append(spec.build(tuple(ids) if ids else None))
+    nodes = {"vehicle": vehicle, "planner": planner, "bridge": bridge_node}
+    try:
+        network = SimNetwork(nodes, faults=faults, seed=scenario.seed)
+    except ValueError as error:
+        raise ConfigError(f"{source}: faults: {error}") from None
+    return BenchNetwork(network, config, prof, float(duration), bridge_node, scenario.fault_onsets,
+                        scenario.engage_gaps)
+
+
+# --- streaming outputs --------------------------------------------------------------------
+
+SIGNAL_COLUMNS = (
+    "time_s", "state", "fault_flags", "target_speed_mps", "target_accel_mps2", "speed_mps", "gear", "pitch_rad",
+    "throttle_pct", "brake_pct", "enable", "accel_cmd_mps2",
+)
+DEBUG_COLUMNS = (
+    "station_error", "speed_error", "speed_offset", "speed_p", "speed_i", "acceleration_cmd_closeloop",
+    "slope_offset_compensation", "preview_acceleration_reference", "acceleration_cmd_raw",
+    "acceleration_cmd_limited", "coast_acceleration", "pedal_mode", "is_full_stop", "path_remain",
+)
+
+
+class SignalsWriter:
+    """``on_cycle`` hook writing one CSV row per bridge cycle (every ``every``-th cycle)."""
+
+    def __init__(self, handle: IO[str], every: int = 1) -> None:
+        self._writer = csv.writer(handle, lineterminator="\n")
+        self._writer.writerow(SIGNAL_COLUMNS + DEBUG_COLUMNS)
+        self.every = max(1, every)
+        self._n = 0
+        self._blank = ("",) * len(DEBUG_COLUMNS)
+
+    def __call__(self, bridge: Bridge, now: float) -> None:
+        n = self._n
+        self._n = n + 1
+        if n % self.every:
+            return
+        c = bridge.last_cycle
+        if c is None:
+            return
+        cmd = c.command
+        row = [f"{c.time:.3f}", c.state.name, int(c.faults), _g(c.target_speed), _g(c.target_accel), _g(c.speed),
+               c.gear, _g(c.pitch), _g(cmd.throttle_pct), _g(cmd.brake_pct), int(cmd.enable), _g(cmd.accel_cmd)]
+        d = c.debug
+        if d is None:
+            row.extend(self._blank)
+        else:
+            row.extend(_g(getattr(d, name)) for name in DEBUG_COLUMNS)
+        self._writer.writerow(row)
+
+
+def _g(x: Any) -> str:
+    if isinstance(x, bool):
+        return "1" if x else "0"
+    if isinstance(x, int):
+        return str(x)
+    return f"{x:.6g}"
+
+
+class BusLogTap:
+    """Network tap writing every delivered frame as a candump ``-L`` line."""
+
+    def __init__(self, writer: CandumpWriter, channel: str = "vcan0") -> None:
+        self._write = writer.write
+        self._channel = channel
+
+    def __call__(self, sender: str, msg: can.Message, now: float) -> None:
+        self._write(Frame(now, self._channel, msg.arbitration_id, bytes(msg.data), msg.is_extended_id))
+
+
+class OverrideMonitor:
+    """Network tap: command frames with ENABLE = 1 after a driver override seen on the bus.
+
+    An override is a DRIVER_RPT showing the brake pressed, a pedal above the
+    supervisor's threshold or the disengage button while DBW_STATUS says
+    ENGAGED. From that frame on, every THROTTLE_CMD and BRAKE_CMD with
+    ENABLE = 1 counts, until DBW_STATUS reports ENGAGED again after a
+    non-engaged state (a fresh engagement).
+    """
+
+    def __init__(self, config: BridgeConfig) -> None:
+        codec = config.codec
+        self._ids = {}
+        for name in ("DRIVER_RPT", "THROTTLE_CMD", "BRAKE_CMD", "DBW_STATUS"):
+            if name in codec:
+                self._ids[codec.message(name).frame_id] = (name, codec.decoder(name))
+        self._brake_pct = config.safety.driver_brake_override_pct
+        self._throttle_pct = config.safety.driver_throttle_override_pct
+        self.state = -1
+        self.pending = False  # an override was seen and no fresh engagement since
+        self._left_engaged = False
+        self.overrides: list[float] = []  # times of the first override frame of each override
+        self.enable_frames_after = 0
+
+    def __call__(self, sender: str, msg: can.Message, now: float) -> None:
+        entry = self._ids.get(msg.arbitration_id)
+        if entry is None:
+            return
+        name, decode = entry
+        try:
+            v = decode(msg.data)
+        except Exception:  # a corrupted frame can still decode; a short one cannot
+            return
+        if name == "DBW_STATUS":
+            state = int(v["DBW_STATE"])
+            if state != DbwState.ENGAGED:
+                self._left_engaged = True
+            elif self._left_engaged and self.pending:
+                self.pending = False
+            if state == DbwState.ENGAGED:
+                self._left_engaged = False
+            self.state = state
+        elif name == "DRIVER_RPT":
+            override = (v["BRAKE_PRESSED"] or v["BRAKE_PEDAL_DRIVER"] > self._brake_pct
+                        or v["THROTTLE_PEDAL_DRIVER"] > self._throttle_pct or v["DISENGAGE_BUTTON"])
+            if override and self.state == DbwState.ENGAGED and not self.pending:
+                self.pending = True
+                self.overrides.append(now)
+        elif self.pending:
+            enable = v["THROTTLE_ENABLE"] if name == "THROTTLE_CMD" else v["BRAKE_ENABLE"]
+            if enable:
+                self.enable_frames_after += 1
+
+
+# --- streaming metrics -------------------------------------------------------------------
+
+
+@dataclass
+class _FaultTrack:
+    onset: float
+    detection: float | None = None
+    to_throttle_zero: float | None = None
+    to_safe_state: float | None = None
+    detect_to_throttle_zero: float | None = None
+
+
+class StreamingMetrics:
+    """The bench metrics of :mod:`dbw_bridge.sim.metrics`, in chunks, in bounded memory.
+
+    Call :meth:`update` after every chunk of simulation with the current time
+    (and the bridge's events so far), :meth:`finish` at the end. The
+    frames of the metric sources are kept (raw) for a few seconds of context
+    after each update, plus the current leg for the stop metric; each update
+    decodes them through a fresh :class:`~dbw_bridge.sim.metrics.TraceRecorder`.
+
+    Tracking metrics (RMSE, band, switches, jerk, stops) cover the first
+    engaged stretch: from the first DBW_STATUS reporting ENGAGED to the first
+    fault onset (or the end).
+    """
+
+    def __init__(self, codec: DbcCodec, fault_onsets: Sequence[float], cycle_time: float,
+                 duration: float, plot_points: int = 30_000,
+                 engage_gaps: Sequence[tuple[float, float]] = ()) -> None:
+        self.codec = codec
+        self._store: dict[int, tuple[str, deque[tuple[float, bytes]]]] = {}
+        for message, (key, _) in M.TraceRecorder._SOURCES.items():
+            if message in codec:
+                self._store[codec.message(message).frame_id] = (key, deque())
+        self.engage_gaps = tuple(engage_gaps)
+        self.cycle_time = cycle_time
+        self.track_end = min(fault_onsets) if fault_onsets else math.inf
+        self.faults = [_FaultTrack(t) for t in fault_onsets]
+        self.engaged_at: float | None = None
+        self._eval_from = -math.inf
+        # accumulators
+        self._sq = 0.0
+        self._n = 0
+        self._max_err = 0.0
+        self._band_count = 0
+        self._band_s = 0.0
+        self._band_last_violating = False
+        self._overlap = 0
+        self._switches = 0
+        self._active_carry = 0
+        self._cycle_first: float | None = None
+        self._cycle_last: float | None = None
+        self._jerk_sq = 0.0
+        self._jerk_n = 0
+        self._stops: list[float] = []
+        self._stop_done_until = -math.inf
+        self._legs_skipped = 0
+        self._state_last = -1
+        self._state_t = -math.inf
+        self.state_changes: list[tuple[float, int]] = []
+        self.flag_changes: list[tuple[float, int]] = []
+        self._flags_last = -1
+        self._engaged_s = 0.0
+        self.disengagements = 0
+        self.unexpected_disengagements = 0
+        self.first_t: float | None = None
+        self.last_t = 0.0
+        self.plot_dt = max(0.02, duration / max(plot_points, 1))
+        self._plot_next = 0.0
+        self.plot: dict[str, list[float]] = {k: [] for k in (
+            "t", "target", "speed", "upper", "lower", "throttle", "brake", "error")}
+        self.frames = 0
+
+    # -- recording ---------------------------------------------------------
+
+    def __call__(self, sender: str, msg: can.Message, now: float) -> None:
+        """Network tap: keep the frames of the metric sources (until trimmed)."""
+        entry = self._store.get(msg.arbitration_id)
+        if entry is not None:
+            entry[1].append((now, bytes(msg.data)))
+
+    def _trace(self) -> M.Trace:
+        recorder = M.TraceRecorder(self.codec)
+        feed = recorder.feed
+        for fid, (_, frames) in self._store.items():
+            for t, data in frames:
+                feed(fid, data, t)
+        return recorder.trace()
+
+    # -- helpers -----------------------------------------------------------
+
+    @staticmethod
+    def _half_open(a: float, b: float) -> tuple[float, float]:
+        return a, b - 1e-9
+
+    def update(self, now: float, events: Sequence[Event] = (), final: bool = False) -> None:
+        """Fold everything recorded up to ``now`` into the metrics (all of it when ``final``)."""
+        tr = self._trace()
+        b = math.inf if final else now - 1.05
+        a = self._eval_from
+        if b > a:
+            self._states(tr, a, b)
+            self._tracking(tr, a, b)
+            self._pedals(tr, a, b)
+            self._plot(tr, a, b)
+            self._eval_from = b
+        self._fault_reactions(tr, events)
+        self._stop_metric(tr, now, final)
+        for arr in (tr.speed_t, tr.target_t, tr.state_t):
+            if len(arr):
+                self.first_t = float(arr[0]) if self.first_t is None else min(self.first_t, float(arr[0]))
+                self.last_t = max(self.last_t, float(arr[-1]))
+        if not final:
+            self._trim(tr, b)
+
+    def _states(self, tr: M.Trace, a: float, b: float) -> None:
+        sel = (tr.state_t >= a) & (tr.state_t < b)
+        for t, s, f in zip(tr.state_t[sel].tolist(), tr.dbw_state[sel].tolist(), tr.fault_flags[sel].tolist()):
+            if self._state_last == DbwState.ENGAGED:
+                self._engaged_s += t - self._state_t
+            if s != self._state_last:
+                if self._state_last == DbwState.ENGAGED:
+                    self.disengagements += 1
+                    planned = any(t0 <= t < t1 + 0.2 for t0, t1 in self.engage_gaps)
+                    if t < self.track_end and not planned:
+                        self.unexpected_disengagements += 1
+                if s == DbwState.ENGAGED and self.engaged_at is None:
+                    self.engaged_at = t
+                self.state_changes.append((t, s))
+                self._state_last = s
+            if f != self._flags_last:
+                self.flag_changes.append((t, f))
+                self._flags_last = f
+            self._state_t = t
+
+    def _window(self, a: float, b: float) -> tuple[float, float] | None:
+        if self.engaged_at is None:
+            return None
+        lo, hi = max(a, self.engaged_at), min(b, self.track_end)
+        return (lo, hi) if hi > lo else None
+
+    def _tracking(self, tr: M.Trace, a: float, b: float) -> None:
+        w = self._window(a, b)
+        if w is None or not len(tr.target_t):
+            return
+        lo, hi = self._half_open(*w)
+        st, sv = tr.speed_t, tr.speed
+        sel = (st >= lo) & (st <= hi) & (st >= tr.target_t[0])
+        n = int(np.count_nonzero(sel))
+        if n == 0:
+            return
+        rmse, max_err = M.speed_tracking_error(tr.target_t, tr.target_speed, st, sv, lo, hi)
+        self._sq += rmse * rmse * n
+        self._n += n
+        self._max_err = max(self._max_err, max_err)
+        band = M.tolerance_band_violations(tr.target_t, tr.target_speed, st, sv, t_start=lo, t_end=hi)
+        times = st[sel]
+        first_v = self._violates(tr, float(times[0]))
+        if band.count and first_v and self._band_last_violating:
+            self._band_count -= 1  # one excursion across the chunk boundary
+        self._band_count += band.count
+        self._band_s += band.seconds
+        self._band_last_violating = self._violates(tr, float(times[-1]))
+        # jerk: centres in the window, stencil of 2k samples either side
+        k = 5
+        idx = np.nonzero(sel)[0]
+        s0, s1 = max(0, int(idx[0]) - 2 * k), min(len(st), int(idx[-1]) + 1 + 2 * k)
+        count = (s1 - s0) - 4 * k
+        if count > 0:
+            j = M.jerk_rms(st[s0:s1], sv[s0:s1], k)
+            if math.isfinite(j):
+                self._jerk_sq += j * j * count
+                self._jerk_n += count
+
+    @staticmethod
+    def _violates(tr: M.Trace, t: float) -> bool:
+        return M.tolerance_band_violations(tr.target_t, tr.target_speed, tr.speed_t, tr.speed,
+                                           t_start=t, t_end=t).count > 0
+
+    def _pedals(self, tr: M.Trace, a: float, b: float) -> None:
+        ct, thr, brk = M.pair_cycles(tr.throttle_t, tr.throttle, tr.brake_t, tr.brake)
+        sel = (ct >= a) & (ct < b)
+        self._overlap += M.overlap_cycles(thr[sel], brk[sel])
+        w = self._window(a, b)
+        if w is None:
+            return
+        lo, hi = self._half_open(*w)
+        sel = (ct >= lo) & (ct <= hi)
+        if not sel.any():
+            return
+        t_sel, thr_sel, brk_sel = ct[sel], thr[sel], brk[sel]
+        if self._active_carry:  # the last active pedal before this chunk
+            thr_sel = np.concatenate(([1.0 if self._active_carry == 1 else 0.0], thr_sel))
+            brk_sel = np.concatenate(([1.0 if self._active_carry == 2 else 0.0], brk_sel))
+        self._switches += M.pedal_switches(thr_sel, brk_sel)
+        active = np.where(brk_sel > 0, 2, np.where(thr_sel > 0, 1, 0))
+        nz = active[active != 0]
+        if len(nz):
+            self._active_carry = int(nz[-1])
+        if self._cycle_first is None:
+            self._cycle_first = float(t_sel[0])
+        self._cycle_last = float(t_sel[-1])
+
+    def _plot(self, tr: M.Trace, a: float, b: float) -> None:
+        if not len(tr.speed_t) or not len(tr.target_t):
+            return
+        start = max(self._plot_next, a if math.isfinite(a) else 0.0)
+        end = min(b, float(tr.speed_t[-1]))
+        if end <= start:
+            return
+        grid = np.arange(start, end, self.plot_dt)
+        if not len(grid):
+            return
+        self._plot_next = float(grid[-1] + self.plot_dt)
+
+        def held(t: np.ndarray, v: np.ndarray) -> np.ndarray:
+            if not len(t):
+                return np.full(len(grid), np.nan)
+            i = np.searchsorted(t, grid, side="right") - 1
+            out = v[np.clip(i, 0, None)].astype(float)
+            out[i < 0] = np.nan
+            return out
+
+        target = held(tr.target_t, tr.target_speed)
+        speed = held(tr.speed_t, tr.speed)
+        lo_i = np.searchsorted(tr.target_t, grid - 1.0 - 1e-9, side="left")
+        hi_i = np.searchsorted(tr.target_t, grid + 1.0 + 1e-9, side="right")
+        upper = np.full(len(grid), np.nan)
+        lower = np.full(len(grid), np.nan)
+        for n, (i, j) in enumerate(zip(lo_i.tolist(), hi_i.tolist())):
+            if j > i:
+                seg = tr.target_speed[i:j]
+                upper[n] = seg.max() + M.TOLERANCE_BAND_MPS
+                lower[n] = seg.min() - M.TOLERANCE_BAND_MPS
+        p = self.plot
+        p["t"].extend(grid.tolist())
+        p["target"].extend(target.tolist())
+        p["speed"].extend(speed.tolist())
+        p["upper"].extend(upper.tolist())
+        p["lower"].extend(lower.tolist())
+        p["throttle"].extend(held(tr.throttle_t, tr.throttle).tolist())
+        p["brake"].extend(held(tr.brake_t, tr.brake).tolist())
+        p["error"].extend((speed - target).tolist())
+
+    def _fault_reactions(self, tr: M.Trace, events: Sequence[Event]) -> None:
+        for f in self.faults:
+            if f.detection is None:
+                for e in events:
+                    if e.time >= f.onset - 1e-9 and (e.kind in ("fault", "internal_error") or (
+                            e.kind == "transition" and e.detail.startswith("ENGAGED ->"))):
+                        f.detection = e.time
+                        break
+            if f.to_throttle_zero is None or f.to_safe_state is None:
+                r = M.fault_reactions([f.onset], tr.throttle_t, tr.throttle, tr.state_t, tr.dbw_state)[0]
+                f.to_throttle_zero = f.to_throttle_zero if f.to_throttle_zero is not None else r.to_throttle_zero
+                f.to_safe_state = f.to_safe_state if f.to_safe_state is not None else r.to_safe_state
+            if f.detection is not None and f.detect_to_throttle_zero is None:
+                r = M.fault_reactions([f.detection], tr.throttle_t, tr.throttle, tr.state_t, tr.dbw_state)[0]
+                f.detect_to_throttle_zero = r.to_throttle_zero
+
+    def _stop_metric(self, tr: M.Trace, now: float, final: bool) -> None:
+        if self.engaged_at is None or not len(tr.target_t):
+            return
+        tt, tv = tr.target_t, tr.target_speed
+        moving = np.abs(tv) > 0
+        stops = np.nonzero(moving[:-1] & ~moving[1:])[0] + 1
+        goes = np.nonzero(~moving[:-1] & moving[1:])[0]
+        if not len(stops):
+            return
+        errors = M.stop_position_errors(tt, tv, tr.speed_t, tr.speed)
+        last_go = tt[goes[-1]] if len(goes) else -math.inf
+        for s, err in zip(stops.tolist(), errors):
+            t_stop = float(tt[s])
+            complete = final or t_stop < last_go
+            if (complete and t_stop > self._stop_done_until and self.engaged_at <= t_stop < self.track_end):
+                self._stops.append(float(err))
+            if complete:
+                self._stop_done_until = max(self._stop_done_until, t_stop)
+
+    def _trim(self, tr: M.Trace, b: float) -> None:
+        keep = b - CONTEXT_S
+        keep_leg = keep
+        if len(tr.target_t) > 1:
+            moving = np.abs(tr.target_speed) > 0
+            goes = np.nonzero(~moving[:-1] & moving[1:])[0]
+            if len(goes):
+                keep_leg = min(keep, float(tr.target_t[goes[-1]]))
+            elif moving.any():
+                keep_leg = min(keep, float(tr.target_t[0]))
+        if keep - keep_leg > MAX_LEG_S:
+            self._legs_skipped += 1
+            log.warning("bench: a leg longer than %.0f s without a stop; its stop error is not computed", MAX_LEG_S)
+            keep_leg = keep
+        for key, frames in self._store.values():
+            limit = keep_leg if key in ("target", "speed") else keep
+            while frames and frames[0][0] < limit:
+                frames.popleft()
+
+    def finish(self, now: float, events: Sequence[Event] = ()) -> dict[str, Any]:
+        """Fold in the rest and return the metrics as a flat, JSON-friendly dict."""
+        self.update(now, events, final=True)
+
+        def num(x: float | None) -> float | None:
+            return None if x is None or not math.isfinite(x) else float(x)
+
+        rmse = math.sqrt(self._sq / self._n) if self._n else math.nan
+        minutes = ((self._cycle_last - self._cycle_first) / 60.0
+                   if self._cycle_first is not None and self._cycle_last is not None else 0.0)
+        reactions = []
+        for f in self.faults:
+            cycles = None
+            if f.detect_to_throttle_zero is not None:
+                cycles = int(round(f.detect_to_throttle_zero / self.cycle_time))
+            reactions.append({
+                "fault_time": f.onset,
+                "detection_time": f.detection,
+                "to_throttle_zero": f.to_throttle_zero,
+                "to_safe_state": f.to_safe_state,
+                "detect_to_throttle_zero": f.detect_to_throttle_zero,
+                "detect_to_throttle_zero_cycles": cycles,
+            })
+        stop_max = max((abs(e) for e in self._stops), default=None)
+        final_state = STATE_NAMES.get(self._state_last) if self._state_last >= 0 else None
+        return {
+            "speed_rmse_mps": num(rmse),
+            "speed_rmse_kmh": num(rmse * KMH),
+            "speed_max_error_mps": num(self._max_err) if self._n else None,
+            "speed_max_error_kmh": num(self._max_err * KMH) if self._n else None,
+            "band_violations": self._band_count,
+            "band_violation_s": self._band_s,
+            "overlap_cycles": self._overlap,
+            "pedal_switches": self._switches,
+            "pedal_switches_per_min": self._switches / minutes if minutes > 0 else 0.0,
+            "jerk_rms_mps3": num(math.sqrt(self._jerk_sq / self._jerk_n)) if self._jerk_n else None,
+            "stop_errors_m": self._stops,
+            "stop_error_max_abs_m": stop_max,
+            "stop_legs_skipped": self._legs_skipped,
+            "fault_reactions": reactions,
+            "engaged_at": self.engaged_at,
+            "tracking_end": num(min(self.track_end, self.last_t)),
+            "engaged_s": self._engaged_s,
+            "disengagements": self.disengagements,
+            "unexpected_disengagements": self.unexpected_disengagements,
+            "final_state": final_state,
+            "sim_seconds": (self.last_t - self.first_t) if self.first_t is not None else 0.0,
+        }
+
+
+# --- checks ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Check:
+    """One threshold of ``expect:`` against its measured value."""
+
+    name: str
+    value: Any
+    goal: str
+    passed: bool
+
+
+def _checks(expect: Expect, m: Mapping[str, Any]) -> list[Check]:
+    out: list[Check] = []
+
+    def upper(name: str, value: Any, limit: float | None, unit: str = "") -> None:
+        if limit is None:
+            return
+        ok = value is not None and value <= limit + 1e-12
+        out.append(Check(name, value, f"<= {limit:g}{unit}", ok))
+
+    reactions = m["fault_reactions"]
+    upper("speed RMSE", m["speed_rmse_kmh"], expect.rmse_kmh_max, " km/h")
+    upper("max speed error", m["speed_max_error_kmh"], expect.max_error_kmh_max, " km/h")
+    upper("band violations", m["band_violations"], expect.band_violations_max)
+    upper("band violation time", m["band_violation_s"], expect.band_seconds_max, " s")
+    upper("throttle/brake overlap", m["overlap_cycles"], expect.overlap_max, " cycles")
+    upper("pedal switches", m["pedal_switches_per_min"], expect.switches_per_min_max, " /min")
+    upper("jerk RMS", m["jerk_rms_mps3"], expect.jerk_rms_max, " m/s^3")
+    upper("stop position error", m["stop_error_max_abs_m"], expect.stop_error_m_max, " m")
+    if expect.fault_reaction_cycles_max is not None:
+        cycles = [r["detect_to_throttle_zero_cycles"] for r in reactions]
+        worst = None if not cycles or any(c is None for c in cycles) else max(cycles)
+        ok = bool(cycles) and worst is not None and worst <= expect.fault_reaction_cycles_max
+        out.append(Check("detection to throttle 0", worst, f"<= {expect.fault_reaction_cycles_max} cycles", ok))
+    if expect.safe_state_s_max is not None:
+        times = [r["to_safe_state"] for r in reactions]
+        worst = None if not times or any(t is None for t in times) else max(times)
+        ok = bool(times) and worst is not None and worst <= expect.safe_state_s_max
+        out.append(Check("fault to safe state", worst, f"<= {expect.safe_state_s_max:g} s", ok))
+    upper("ENABLE=1 after override", m["enable_frames_after_override"], expect.enable_after_override_max, " frames")
+    upper("unexpected disengagements", m["unexpected_disengagements"], expect.unexpected_disengagements_max)
+    if expect.final_state is not None:
+        out.append(Check("final state", m["final_state"], expect.final_state, m["final_state"] == expect.final_state))
+    if expect.rtf_min is not None:
+        rtf = m.get("real_time_factor")
+        out.append(Check("real-time factor", rtf, f">= {expect.rtf_min:g}", rtf is not None and rtf >= expect.rtf_min))
+    return out
+
+
+# --- running -----------------------------------------------------------------------------
+
+
+@dataclass
+class BenchResult:
+    """What :func:`run_bench` measured and wrote."""
+
+    scenario: Scenario
+    metrics: dict[str, Any]
+    checks: list[Check]
+    events: list[Event]
+    out_dir: Path | None
+    files: dict[str, Path] = field(default_factory=dict)
+    plot: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        """Whether every threshold holds."""
+        return all(c.passed for c in self.checks)
+
+
+def peak_rss_kb() -> int:
+    """Peak resident set size of this process so far [KiB] (VmHWM)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
+def run_bench(scenario: Scenario, out_dir: str | Path | None = None, *,
+              profile: str | Path | SpeedProfile | None = None, duration: float | None = None,
+              realtime: bool = False, progress: ProgressFn | None = None, signals_every: int = 1,
+              write_bus_log: bool = True, write_report: bool = True,
+              rss_samples: list[tuple[float, int]] | None = None) -> BenchResult:
+    """Run ``scenario`` in closed loop and measure it (see the module docstring).
+
+    :param out_dir: where to write the outputs (created; None: write nothing).
+    :param profile: replaces the scenario's profile (``--cycle CSV``).
+    :param duration: replaces the scenario's duration [s].
+    :param realtime: pace the virtual clock to the wall clock.
+    :param progress: called as ``progress(sim_now, sim_total)`` after every chunk.
+    :param signals_every: write every n-th bridge cycle to ``signals.csv``.
+    :param rss_samples: if given, ``(sim_time, peak RSS KiB)`` is appended after every chunk.
+    :raises ConfigError: a bad scenario (profile, node, fault).
+    """
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+    with contextlib.ExitStack() as stack:
+        signals: SignalsWriter | None = None
+        if out is not None:
+            handle = stack.enter_context(atomic_write(out / "signals.csv", newline=""))
+            signals = SignalsWriter(handle, signals_every)
+            files["signals.csv"] = out / "signals.csv"
+        bench = build_network(scenario, profile=profile, duration=duration, on_cycle=signals)
+        net, config = bench.network, bench.config
+        stream = StreamingMetrics(config.codec, bench.fault_onsets, config.cycle_time, bench.duration,
+                                  engage_gaps=bench.engage_gaps)
+        monitor = OverrideMonitor(config)
+        net.add_tap(stream)
+        net.add_tap(monitor)
+        if out is not None and write_bus_log:
+            writer = stack.enter_context(CandumpWriter(out / "bus.log"))
+            net.add_tap(BusLogTap(writer))
+            files["bus.log"] = out / "bus.log"
+        node = bench.bridge_node
+        events_of = (lambda: list(node.events)) if hasattr(node, "events") else (lambda: [])
+        total = bench.duration
+        bits = 0
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        chunk = 0.01 if realtime else CHUNK_S
+        t = 0.0
+        next_metrics = CHUNK_S
+        log.info("bench %s: %s, %.0f s simulated", scenario.name, bench.profile.name, total)
+        while t < total - 1e-9:
+            t = min(t + chunk, total)
+            meter = BusLoadMeter(config.bus.bitrate or 500_000)
+            net.run(t, on_frame=meter)
+            bits += meter.total_bits
+            if realtime:
+                delay = wall0 + t - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+            if t >= next_metrics or t >= total - 1e-9:
+                next_metrics += CHUNK_S
+                stream.update(t, events_of())
+                if progress is not None:
+                    progress(t, total)
+                if rss_samples is not None:
+                    rss_samples.append((t, peak_rss_kb()))
+        wall = time.perf_counter() - wall0
+        cpu = time.process_time() - cpu0
+        events = events_of()
+        metrics = stream.finish(total, events)
+        metrics.update({
+            "scenario": scenario.name,
+            "profile": bench.profile.name,
+            "duration_s": total,
+            "wall_s": wall,
+            "cpu_s": cpu,
+            "real_time_factor": M.real_time_factor(total, wall),
+            "real_time_factor_cpu": M.real_time_factor(total, cpu),
+            "frames": net.frames_delivered,
+            "frames_dropped": net.frames_dropped,
+            "bus_load": bits / total / (config.bus.bitrate or 500_000) if total > 0 else 0.0,
+            "enable_frames_after_override": monitor.enable_frames_after,
+            "driver_overrides_seen": monitor.overrides,
+            "bridge_stats": bench.bridge_node.bridge.stats.as_dict() if hasattr(node, "bridge") else None,
+            "peak_rss_kb": peak_rss_kb(),
+        })
+        checks = _checks(scenario.expect, metrics)
+        metrics["checks"] = [{"name": c.name, "value": c.value, "goal": c.goal, "passed": c.passed} for c in checks]
+        metrics["passed"] = all(c.passed for c in checks)
+        metrics["events"] = [{"time": e.time, "kind": e.kind, "detail": e.detail} for e in events]
+        plot = dict(stream.plot)
+        plot["state_changes"] = stream.state_changes
+        plot["flag_changes"] = stream.flag_changes
+        plot["fault_onsets"] = list(bench.fault_onsets)
+        plot["events"] = events
+        result = BenchResult(scenario, metrics, checks, events, out, files, plot)
+        if out is not None:
+            with atomic_write(out / "metrics.json") as handle:
+                json.dump(_jsonable(metrics), handle, indent=2, allow_nan=False)
+                handle.write("\n")
+            files["metrics.json"] = out / "metrics.json"
+    if out is not None and write_report:
+        from dbw_bridge.sim.report import write_report as _write_report
+
+        png = _write_report(result, out / "report.png")
+        if png is not None:
+            files["report.png"] = png
+    return result
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, (np.floating, np.integer)):
+        return _jsonable(x.item())
+    return x
+
+
+def summary_rows(result: BenchResult) -> list[tuple[str, str, str, str]]:
+    """(metric, value, goal, PASS/FAIL/'') rows for the summary table."""
+    m = result.metrics
+    goals = {c.name: c for c in result.checks}
+    rows: list[tuple[str, str, str, str]] = []
+
+    def row(name: str, value: Any, fmt: str = "{:.3f}", unit: str = "") -> None:
+        text = "-" if value is None else (fmt.format(value) + unit)
+        c = goals.pop(name, None)
+        rows.append((name, text, c.goal if c else "", ("PASS" if c.passed else "FAIL") if c else ""))
+
+    row("speed RMSE", m["speed_rmse_kmh"], unit=" km/h")
+    row("max speed error", m["speed_max_error_kmh"], unit=" km/h")
+    row("band violations", m["band_violations"], "{:d}")
+    row("band violation time", m["band_violation_s"], "{:.2f}", " s")
+    row("throttle/brake overlap", m["overlap_cycles"], "{:d}", " cycles")
+    row("pedal switches", m["pedal_switches_per_min"], "{:.2f}", " /min")
+    row("jerk RMS", m["jerk_rms_mps3"], "{:.3f}", " m/s^3")
+    row("stop position error", m["stop_error_max_abs_m"], "{:.2f}", " m")
+    for c in list(goals.values()):
+        if c.name in ("detection to throttle 0", "fault to safe state", "ENABLE=1 after override",
+                      "unexpected disengagements", "final state"):
+            fmt = {"detection to throttle 0": "{} cycles", "fault to safe state": "{:.3f} s"}.get(c.name, "{}")
+            row(c.name, c.value, fmt)
+    row("real-time factor", m["real_time_factor"], "{:.0f}", "x")
+    for c in goals.values():  # anything not shown yet
+        rows.append((c.name, str(c.value), c.goal, "PASS" if c.passed else "FAIL"))
+    return rows
