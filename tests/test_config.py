@@ -162,7 +162,7 @@ def test_check_config_bad_file_exits_2_with_one_line(tmp_path, capsys):
 
 
 def test_control_period_follows_cycle_time(tmp_path):
-    config = load_config(write_variant(tmp_path, lambda d: d.update(cycle_time=0.02)))
-    assert config.control.ts == 0.02
+    config = load_config(write_variant(tmp_path, lambda d: d.update(cycle_time=0.005)))
+    assert config.control.ts == 0.005
     message = error_of(tmp_path, lambda d: d.update(control={"ts": 0.02}))
     assert message.startswith("control.ts: 0.02 s differs from cycle_time 0.01 s")
