@@ -61,6 +61,7 @@ class DaemonStats:
     rx_frames: int = 0  # frames queued by the receive thread
     rx_dropped: int = 0  # frames lost because the queue was full
     rx_errors: int = 0  # recv() raised
+    frame_errors: int = 0  # bridge.on_frame raised (a core bug; the frame is dropped)
     tx_frames: int = 0  # frames sent
     tx_errors: int = 0  # send() raised
     tx_not_sent: int = 0  # frames the bridge produced while the bus was down (or listen-only)
@@ -135,6 +136,7 @@ class Daemon:
         self._limit_open = RateLimiter(1.0)
         self._limit_drop = RateLimiter(1.0)
         self._limit_loop = RateLimiter(10.0)
+        self._limit_frame = RateLimiter(1.0)
         self._reported_drops = 0
         self._rate_mark = (0.0, 0)  # (time, rx_frames) at the last report
         self._frames_per_s = 0.0
@@ -397,7 +399,13 @@ class Daemon:
         on_frame = bridge.on_frame
         while rx:
             msg, when = rx.popleft()
-            on_frame(msg, when if when < now else now)
+            try:
+                on_frame(msg, when if when < now else now)
+            except Exception as error:  # the core should not raise here; if it does, drop the frame, not the loop
+                self.stats.frame_errors += 1
+                held = self._limit_frame.allow(now)
+                if held is not None:
+                    self._log(logging.ERROR, "bridge.on_frame raised on %r: %s%s", msg, error, _held(held))
         frames = bridge.step(now)
         self._core_costs.append(self.clock.monotonic() - now)
         self._send(frames, now)

@@ -245,3 +245,16 @@ def test_reopen_backoff_doubles_up_to_the_maximum(channel, reference_config, sta
     for gap, expected in zip(gaps, (0.04, 0.08, 0.16, 0.16, 0.16)):
         assert expected - 0.005 <= gap <= expected + 0.06, gaps
     assert running.daemon.bridge.stats.bus_errors >= 6  # every failed open keeps the fault raised
+
+
+def test_a_frame_the_core_chokes_on_does_not_stop_the_loop(channel, reference_config, vehicle, start_daemon) -> None:
+    class ChokingBridge(Bridge):
+        def on_frame(self, msg: can.Message, now: float) -> None:
+            if msg.arbitration_id == 0x101:  # GEAR_RPT
+                raise ValueError("test: core bug")
+            super().on_frame(msg, now)
+
+    running = start_daemon(flaky_factory(channel, Switch()), bridge=ChokingBridge(reference_config))
+    assert wait_until(lambda: running.daemon.stats.frame_errors >= 5, 1.0)
+    assert running.daemon.bridge.stats.accepted["VEHICLE_SPEED_RPT"] > 5
+    running.stop()
