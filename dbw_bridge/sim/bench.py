@@ -29,7 +29,7 @@ import math
 import resource
 import time
 from collections import deque
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import IO, Any
@@ -73,16 +73,31 @@ ProgressFn = Callable[[float, float], None]
 
 
 class ScenarioPlanner(SimPlanner):
-    """:class:`SimPlanner` that also drops ENGAGE_REQUEST during ``engage_gaps``.
+    """:class:`SimPlanner` with an engagement schedule and a feed-forward lead.
 
-    A gap ``[t0, t1)`` lets the vehicle change gear (the bridge may not be
-    engaged across a gear change); the rising edge at ``t1`` engages again.
+    A gap ``[t0, t1)`` in ``engage_gaps`` drops ENGAGE_REQUEST so the vehicle
+    can change gear (the bridge may not be engaged across a gear change); the
+    rising edge at ``t1`` engages again.
+
+    ``accel_lead_s`` makes TARGET_ACCEL the profile's acceleration that far
+    ahead, while TARGET_SPEED stays the profile's speed now. The contract
+    carries one target point, not a trajectory, so the bridge cannot preview
+    the profile itself; a planner that knows the actuators' latency (dead
+    time plus lag) sends its feed-forward early, as a trajectory follower
+    would pick its preview point.
 
     :param engage_gaps: ``[(t0, t1), ...]`` [s] in which the request is low.
+    :param accel_lead_s: preview of TARGET_ACCEL [s] (0: the acceleration now).
     """
 
-    def __init__(self, *args: Any, engage_gaps: Sequence[Sequence[float]] = (), **kwargs: Any) -> None:
+    def __init__(self, *args: Any, engage_gaps: Sequence[Sequence[float]] = (), accel_lead_s: float = 0.0,
+                 **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
+        if not accel_lead_s >= 0:
+            raise ValueError(f"accel_lead_s must be >= 0, got {accel_lead_s!r}")
+        self.accel_lead_s = float(accel_lead_s)
+        if self.accel_lead_s:
+            self.profile = _LeadProfile(self.profile, self.accel_lead_s)  # type: ignore[assignment]
         gaps = []
         for gap in engage_gaps:
             t0, t1 = (float(x) for x in gap)
@@ -96,6 +111,28 @@ class ScenarioPlanner(SimPlanner):
         if not super().engage_request(now):
             return False
         return not any(t0 <= now < t1 for t0, t1 in self.engage_gaps)
+
+
+class _LeadProfile:
+    """A profile whose :meth:`at` gives the acceleration ``lead`` seconds ahead (speed and stop: now)."""
+
+    def __init__(self, profile: SpeedProfile, lead: float) -> None:
+        self._profile = profile
+        self._lead = lead
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._profile, name)
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        speed, _, stop = self._profile.at(t)
+        ahead = t + self._lead
+        _, accel, _ = self._profile.at(ahead)
+        if self._profile.direction(ahead) != self._profile.direction(t):
+            accel = 0.0
+        return speed, accel, stop
+
+    def __repr__(self) -> str:
+        return f"{self._profile!r} (acceleration {self._lead:g} s ahead)"
 
 
 # --- building the network ----------------------------------------------------------------

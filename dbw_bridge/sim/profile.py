@@ -238,7 +238,10 @@ class SpeedProfile:
             return -1 if self.signed_speeds[0] < 0 else 1
         i = self._segment(t)
         v = self.signed_speeds
-        if v[i] != 0.0 or v[i + 1] != 0.0 or t >= times[-1]:
+        if t >= times[-1]:
+            if v[-1] != 0.0:
+                return -1 if v[-1] < 0 else 1
+        elif v[i] != 0.0 or v[i + 1] != 0.0:
             return int(self._seg_dir[i])
         # Inside a stop: previous movement before the middle, next one after.
         stop = self._stop_at(t)

@@ -128,6 +128,10 @@ class _Pedal:
         self.value, self.enabled = decoded
         self.time = now
 
+    def in_control(self, now: float, timeout: float) -> bool:
+        """Whether fresh, good, enabled commands are arriving."""
+        return self.enabled and now - self.time <= timeout + 1e-9
+
     def command(self, now: float, timeout: float) -> float:
         """The commanded % if enabled and fresh, else 0.
 
@@ -154,6 +158,11 @@ class SimVehicle:
     :param follow_target_direction: also shift D<->R at standstill as LON_TARGET asks.
     :param shift_delay_s: how long the car must stand still with the wrong gear before that shift [s].
     :param driver_events: scripted driver actions (:class:`DriverEvent` or mappings).
+    :param auto_hold: hold the car at standstill with ``auto_hold_brake_pct`` of brake
+        while the bridge controls neither pedal and the driver gives no throttle
+        (an electronic brake hold, not reported as driver braking; the car
+        starts held). Off: the car coasts, and rolls back on a hill.
+    :param auto_hold_brake_pct: brake used by ``auto_hold`` [%].
     :param speed_noise_mps: standard deviation of the speed report's noise while moving [m/s].
     :param pitch_noise_deg: standard deviation of the pitch noise [deg].
     :param accel_noise_mps2: standard deviation of the LONG_ACCEL noise [m/s^2].
@@ -170,6 +179,7 @@ class SimVehicle:
                  gear_changes: Sequence[tuple[float, Gear | int | str]] = (),
                  follow_target_direction: bool = False, shift_delay_s: float = 1.0,
                  driver_events: Sequence[DriverEvent | Mapping[str, Any]] = (),
+                 auto_hold: bool = False, auto_hold_brake_pct: float = 40.0,
                  speed_noise_mps: float = 0.0, pitch_noise_deg: float = 0.0, accel_noise_mps2: float = 0.0,
                  seed: int = 0, command_timeout_s: float = 0.1, max_counter_delta: int = 1,
                  period_s: float = 0.01) -> None:
@@ -179,9 +189,15 @@ class SimVehicle:
                             ("accel_noise_mps2", accel_noise_mps2)):
             if not value >= 0:
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if not 0.0 <= auto_hold_brake_pct <= 100.0:
+            raise ValueError(f"auto_hold_brake_pct must be in 0..100, got {auto_hold_brake_pct!r}")
         self.codec = load_codec(dbc)
+        self.auto_hold = auto_hold
+        self.auto_hold_brake_pct = auto_hold_brake_pct
+        held = auto_hold and initial_speed == 0.0
         self.model = VehicleModel(_params(params), grade=grade, grade_input=grade_input,  # type: ignore[arg-type]
-                                  speed=initial_speed, gear=initial_gear)
+                                  speed=initial_speed, gear=initial_gear,
+                                  brake_pct=auto_hold_brake_pct if held else 0.0)
         self._gear_changes = sorted((float(t), Gear.parse(g)) for t, g in gear_changes)
         self.follow_target_direction = follow_target_direction
         self.shift_delay_s = shift_delay_s
@@ -246,9 +262,13 @@ class SimVehicle:
             throttle = driver_throttle
         if driver_brake > brake:
             brake = driver_brake
+        gear = self._gear(now)
+        if (self.auto_hold and model.speed == 0.0 and throttle == 0.0 and gear in (Gear.DRIVE, Gear.REVERSE)
+                and not self._throttle.in_control(now, timeout) and not self._brake.in_control(now, timeout)
+                and brake < self.auto_hold_brake_pct):
+            brake = self.auto_hold_brake_pct
         self.applied_throttle_pct = throttle
         self.applied_brake_pct = brake
-        gear = self._gear(now)
         dt = now - last
         if dt > 0:
             model.step(dt, throttle, brake, gear)

@@ -172,11 +172,13 @@ class VehicleModel:
     :param speed: initial signed speed [m/s].
     :param position: initial position [m].
     :param gear: initial gear.
+    :param brake_pct: initial brake actuator position [%], as if held there already
+        (e.g. a car standing on a hill with the brake on).
     """
 
     def __init__(self, params: VehicleParams | None = None, grade: GradeSource = 0.0,
                  grade_input: Literal["position", "time"] = "position", speed: float = 0.0,
-                 position: float = 0.0, gear: Gear | int | str = Gear.DRIVE) -> None:
+                 position: float = 0.0, gear: Gear | int | str = Gear.DRIVE, brake_pct: float = 0.0) -> None:
         if grade_input not in ("position", "time"):
             raise ValueError(f"grade_input must be 'position' or 'time', got {grade_input!r}")
         self.params = params or VehicleParams()
@@ -189,9 +191,9 @@ class VehicleModel:
         self.accel = 0.0
         self.gear = Gear.parse(gear)
         self.throttle_pct = 0.0  # actuator outputs (after dead time and lag)
-        self.brake_pct = 0.0
+        self.brake_pct = float(brake_pct)
         self._throttle_delayed = 0.0
-        self._brake_delayed = 0.0
+        self._brake_delayed = float(brake_pct)
         self._throttle_queue: deque[tuple[float, float]] = deque()
         self._brake_queue: deque[tuple[float, float]] = deque()
         self._alpha_dt = -1.0

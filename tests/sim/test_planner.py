@@ -71,6 +71,8 @@ def test_reverse_profile_direction_and_magnitude():
     profile = SpeedProfile([0, 2, 4, 6, 8, 10], [0, 2, 0, 0, -1, 0])
     assert profile.direction(1) == 1 and profile.direction(4.5) == 1
     assert profile.direction(5.5) == -1 and profile.direction(8) == -1
+    assert profile.direction(10) == -1 and profile.direction(50) == -1  # stays reverse after the end
+    assert SpeedProfile([0, 1], [0, -1]).direction(5) == -1
     speed, accel, stop = profile.at(8)
     assert speed == pytest.approx(1.0) and accel == pytest.approx(0.0)
     assert profile.signed_speed(8) == pytest.approx(-1.0)

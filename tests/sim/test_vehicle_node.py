@@ -215,3 +215,17 @@ def test_vehicle_params_from_a_mapping():
     assert vehicle.model.params.mass_kg == 2000.0
     with pytest.raises(ValueError, match="unknown key"):
         SimVehicle(params={"mass": 2000.0})
+
+
+def test_auto_hold_keeps_the_car_on_a_hill_until_the_bridge_takes_over():
+    rolls = SimVehicle(grade=0.08)
+    _run(rolls, until=2.0)
+    assert rolls.model.speed < 0.0  # no hold: rolls back in DRIVE
+    held = SimVehicle(grade=0.08, auto_hold=True)
+    rec, _ = _run(held, until=2.0)
+    assert held.model.speed == 0.0 and held.model.position == 0.0 and held.applied_brake_pct == 40.0
+    assert all(CODEC.decode(0x103, d)["BRAKE_PRESSED"] == 0 for _, d in rec.of(0x103))
+    # Once enabled commands arrive the bridge holds the car itself (here: it does not, so it rolls).
+    handed = SimVehicle(grade=0.08, auto_hold=True)
+    _run(handed, FakeBridge(throttle=0.0, brake=0.0), until=2.0)
+    assert handed.applied_brake_pct == 0.0 and handed.model.speed < 0.0
