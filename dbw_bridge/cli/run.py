@@ -73,10 +73,14 @@ def bus_config(args: argparse.Namespace, base: BusConfig) -> BusConfig:
     return dataclasses.replace(base, **changes)
 
 
-def install_signal_handlers(stop: threading.Event) -> Callable[[int, FrameType | None], None]:
+def install_signal_handlers(
+    stop: threading.Event, status: StatusLine | None = None
+) -> Callable[[int, FrameType | None], None]:
     """SIGINT and SIGTERM set ``stop``; returns the handler (tests call it directly)."""
 
     def handler(signum: int, frame: FrameType | None) -> None:
+        if status is not None:
+            status.clear()
         log.info("%s received: stopping", signal.Signals(signum).name)
         stop.set()
 
@@ -100,7 +104,7 @@ def _run(args: argparse.Namespace) -> int:
     )
     status = StatusLine(sys.stderr, enabled={"auto": None, "always": True, "never": False}[args.status])
     stop = threading.Event()
-    install_signal_handlers(stop)
+    install_signal_handlers(stop, status)
     log.info(
         "dbw-bridge run: %s on %s %s%s, %.0f Hz%s",
         config.source, bus.interface, bus.channel, f" at {bus.bitrate} bit/s" if bus.bitrate else "",

@@ -559,8 +559,24 @@ def _bus_off(bus: can.BusABC) -> bool:
         return False
 
 
+#: Short fault labels for the status line (the logs use the full names).
+_SHORT = {
+    Fault.SPEED_TIMEOUT: "speed-to",
+    Fault.GEAR_TIMEOUT: "gear-to",
+    Fault.IMU_TIMEOUT: "imu-to",
+    Fault.DRIVER_TIMEOUT: "driver-to",
+    Fault.TARGET_TIMEOUT: "target-to",
+    Fault.E2E: "e2e",
+    Fault.DRIVER_OVERRIDE: "override",
+    Fault.GEAR_MISMATCH: "gear-mismatch",
+    Fault.CAN_BUS: "can-bus",
+    Fault.IMPLAUSIBLE: "implausible",
+    Fault.INTERNAL: "internal",
+}
+
+
 def _fault_names(faults: Fault) -> str:
-    names = [f.name for f in Fault if f & faults and f.name]
+    names = [_SHORT.get(f, str(f.name).lower()) for f in Fault if f & faults]
     return ",".join(names) if names else "none"
 
 

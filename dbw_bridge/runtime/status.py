@@ -8,6 +8,7 @@ TTY, so logs captured by systemd or a pipe never contain it.
 from __future__ import annotations
 
 import math
+import shutil
 import threading
 from collections.abc import Iterable
 from typing import TextIO
@@ -52,7 +53,7 @@ class StatusLine:
     the status text. Thread-safe: the receive thread may clear it too.
     """
 
-    def __init__(self, stream: TextIO, enabled: bool | None = None, width: int = 160) -> None:
+    def __init__(self, stream: TextIO, enabled: bool | None = None, width: int | None = None) -> None:
         if enabled is None:
             isatty = getattr(stream, "isatty", None)
             enabled = bool(isatty and isatty())
@@ -65,8 +66,9 @@ class StatusLine:
     def update(self, text: str) -> None:
         if not self.enabled:
             return
+        width = self.width if self.width is not None else shutil.get_terminal_size((160, 24)).columns - 1
         with self._lock:
-            self.stream.write("\r" + text[: self.width] + "\x1b[K")
+            self.stream.write("\r" + text[:width] + "\x1b[K")
             self.stream.flush()
             self._shown = True
 
@@ -100,7 +102,7 @@ def format_status(
 ) -> str:
     """One status line: state, speed and target [m/s], pedals [%], faults, cycle cost, jitter, rx rate."""
     return (
-        f"{state:<9} v {_num(speed)} tgt {_num(target)} m/s | thr {throttle:5.1f}% brk {brake:5.1f}% | "
-        f"faults {faults} | cycle p50 {_num(cost_p50 * 1e6, '{:.0f}')} p99 {_num(cost_p99 * 1e6, '{:.0f}')} us | "
+        f"{state:<9} v {_num(speed)} tgt {_num(target)} m/s | thr {throttle:.1f}% brk {brake:.1f}% | "
+        f"faults {faults} | cycle p50/p99 {_num(cost_p50 * 1e6, '{:.0f}')}/{_num(cost_p99 * 1e6, '{:.0f}')} us | "
         f"jitter p99 {_num(jitter_p99 * 1e3, '{:.2f}')} ms | rx {frames_per_s:.0f}/s drop {dropped} | bus {bus}"
     )
