@@ -589,10 +589,11 @@ class StreamingMetrics:
         self._cycle_last = float(t_sel[-1])
 
     def _plot(self, tr: M.Trace, a: float, b: float) -> None:
-        if not len(tr.speed_t) or not len(tr.target_t):
+        ends = [float(x[-1]) for x in (tr.speed_t, tr.target_t, tr.throttle_t, tr.state_t) if len(x)]
+        if not ends:
             return
         start = max(self._plot_next, a if math.isfinite(a) else 0.0)
-        end = min(b, float(tr.speed_t[-1]))
+        end = min(b, max(ends) + 1e-9)
         if end <= start:
             return
         grid = np.arange(start, end, self.plot_dt)
@@ -600,12 +601,14 @@ class StreamingMetrics:
             return
         self._plot_next = float(grid[-1] + self.plot_dt)
 
-        def held(t: np.ndarray, v: np.ndarray) -> np.ndarray:
+        def held(t: np.ndarray, v: np.ndarray, stale_s: float = 0.25) -> np.ndarray:
+            """Zero-order hold at the grid; NaN before the first sample and once the series went silent."""
             if not len(t):
                 return np.full(len(grid), np.nan)
             i = np.searchsorted(t, grid, side="right") - 1
-            out = v[np.clip(i, 0, None)].astype(float)
-            out[i < 0] = np.nan
+            j = np.clip(i, 0, None)
+            out = v[j].astype(float)
+            out[(i < 0) | (grid - t[j] > stale_s)] = np.nan
             return out
 
         target = held(tr.target_t, tr.target_speed)

@@ -134,15 +134,19 @@ def write_report(result: BenchResult, path: str | Path) -> Path | None:
             detail.append(f"throttle 0 after {r['detect_to_throttle_zero_cycles']} cycles")
         if r.get("to_safe_state") is not None:
             detail.append(f"safe state +{r['to_safe_state'] * 1000:.0f} ms")
+        right = r["fault_time"] > 0.6 * end
         ax_v.annotate("\n".join(detail), xy=(r["fault_time"] * scale, ymax * 0.97), fontsize=8, color="#a50f15",
-                      ha="left", va="top", xytext=(4, 0), textcoords="offset points")
+                      ha="right" if right else "left", va="top", xytext=(-4 if right else 4, 0),
+                      textcoords="offset points",
+                      bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "edgecolor": "none", "alpha": 0.8})
     flags_seen = sorted({f for _, f in p.get("flag_changes", []) if f})
     if flags_seen:
         names = sorted({n for f in flags_seen for n in _flag_names(f).split(", ") if n})
         ax_s.text(1.0, 1.15, "fault flags raised: " + ", ".join(names), transform=ax_s.transAxes, ha="right",
                   va="bottom", fontsize=8, color="#a50f15")
 
-    ax_v.legend(loc="upper right", fontsize=9, framealpha=0.9)
+    ax_v.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=5, fontsize=9, frameon=False)
+    ax_s.set_xlim(0, end * scale)
     ax_e.legend(loc="upper right", fontsize=8, framealpha=0.9)
     ax_p.legend(loc="upper right", fontsize=8, framealpha=0.9)
 
@@ -160,8 +164,8 @@ def write_report(result: BenchResult, path: str | Path) -> Path | None:
     if failed:
         sub += "\nfailed: " + ", ".join(failed)
     fig.suptitle(title, fontsize=13, fontweight="bold", color="#a50f15" if failed else "black")
-    ax_v.set_title(sub, fontsize=9)
-    fig.tight_layout(rect=(0, 0.02, 1, 0.97))
+    fig.text(0.5, 0.935, sub, ha="center", va="top", fontsize=9)
+    fig.tight_layout(rect=(0, 0.02, 1, 0.905 if failed else 0.92))
     with atomic_write(path, "wb") as handle:
         fig.savefig(handle, format="png", dpi=110)
     plt.close(fig)
