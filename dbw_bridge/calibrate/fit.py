@@ -446,13 +446,14 @@ def fit_table(data: Extracted, conf: CalibrationConf | None = None, source: str 
     centres = cells.speed_centres
     fitted, filled, points, dropped = _fit_rows(cells, covered, conf)
     rows = sorted({p[0] for p in points})
-    if len(rows) < 2:
+    measured_rows = int((covered.sum(axis=1) >= 2).sum())
+    if len(rows) < 2 or measured_rows < 2:
         have = [f"{cells.speed_edges[i]:g}-{cells.speed_edges[i + 1]:g} m/s"
-                for i in range(len(centres)) if covered[i].any()]
+                for i in range(len(centres)) if covered[i].sum() >= 2]
         raise CalibrationDataError(
-            f"{source}: data at a single speed only: only {', '.join(have) or 'no speed bin'} has cells with "
-            f"{conf.min_samples_per_cell} steady samples{' (' + '; '.join(dropped) + ')' if dropped else ''}; "
-            "a table needs at least two speed rows: drive the calibration at several speeds")
+            f"{source}: data at a single speed only: only {', '.join(have) or 'no speed bin'} has two or more "
+            f"cells with {conf.min_samples_per_cell} steady samples; a table needs at least two such speed rows: "
+            "drive the calibration at several speeds")
     table = CalibrationTable.from_points(points, source=source)
 
     # residuals: every steady sample in a covered cell against its cell's fitted value
