@@ -46,10 +46,13 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--config", required=True, metavar="FILE", help="YAML config")
     parser.add_argument("--dbc", metavar="PATH", help="DBC file (overrides the config's dbc:)")
-    parser.add_argument("--interface", metavar="I", help="python-can interface: socketcan, virtual, pcan, kvaser, slcan, ...")
+    parser.add_argument("--interface", metavar="I",
+                        help="python-can interface: socketcan, virtual, pcan, kvaser, slcan, ...")
     parser.add_argument("--channel", metavar="C", help="channel, e.g. can0 (socketcan), PCAN_USBBUS1 (pcan)")
-    parser.add_argument("--bitrate", type=int, metavar="B", help="bitrate [bit/s]; on socketcan checked against `ip link`")
-    parser.add_argument("--fd", action=argparse.BooleanOptionalAction, default=None, help="CAN FD (default: the config's)")
+    parser.add_argument("--bitrate", type=int, metavar="B",
+                        help="bitrate [bit/s]; on socketcan checked against `ip link`")
+    parser.add_argument("--fd", action=argparse.BooleanOptionalAction, default=None,
+                        help="CAN FD (default: the config's)")
     parser.add_argument("--listen-only", action="store_true", help="decode and report only, never transmit")
     parser.add_argument("--no-retry", action="store_true", help="exit 3 if the bus cannot be opened at start")
     parser.add_argument("--queue-size", type=int, default=_DEFAULTS.queue_size, metavar="N",

@@ -61,7 +61,8 @@ def check_interface(bus: BusConfig) -> None:
     """
     known = can.interfaces.VALID_INTERFACES
     if bus.interface not in known:
-        raise ConfigError(f"bus.interface: {bus.interface!r} is not a python-can interface ({', '.join(sorted(known))})")
+        names = ", ".join(sorted(known))
+        raise ConfigError(f"bus.interface: {bus.interface!r} is not a python-can interface ({names})")
 
 
 def bus_kwargs(bus: BusConfig, filters: list[dict[str, Any]] | None) -> dict[str, Any]:

@@ -59,7 +59,9 @@ def start_daemon(reference_config: BridgeConfig) -> Iterator[Callable[..., Runni
     """``start_daemon(factory, options=FAST, bridge=None)`` -> :class:`Running`; stopped at teardown."""
     running: list[Running] = []
 
-    def start(factory: Callable[[], can.BusABC], options: DaemonOptions = FAST, bridge: Bridge | None = None) -> Running:
+    def start(
+        factory: Callable[[], can.BusABC], options: DaemonOptions = FAST, bridge: Bridge | None = None
+    ) -> Running:
         daemon = Daemon(factory, bridge if bridge is not None else Bridge(reference_config), options=options)
         stop = threading.Event()
         errors: list[BaseException] = []

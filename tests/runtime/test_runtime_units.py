@@ -127,3 +127,33 @@ def test_deadlines_are_absolute_and_overruns_skip_ahead(reference_config, channe
     assert ticks == [float(k) for k in [0, 1, 2, 3, 4, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21]]
     assert daemon.stats.overruns == 1 and daemon.stats.skipped_deadlines == 2
     assert daemon.timing()["jitter_max"] < 1e-9  # every cycle started exactly on its deadline
+
+
+class _FakeSocketcan:
+    protocol = can.CanProtocol.CAN_20
+
+
+def test_socketcan_bitrate_mismatch_is_a_start_up_error(monkeypatch) -> None:
+    import dbw_bridge.runtime.bus as runtime_bus
+
+    monkeypatch.setattr(runtime_bus, "socketcan_bitrate", lambda channel: 250000)
+    with pytest.raises(BusOptionError, match="can0 runs at 250000 bit/s, not 500000"):
+        runtime_bus.verify_bus(_FakeSocketcan(), BusConfig("socketcan", "can0", 500000))
+    monkeypatch.setattr(runtime_bus, "socketcan_bitrate", lambda channel: None)  # vcan: no bitrate
+    runtime_bus.verify_bus(_FakeSocketcan(), BusConfig("socketcan", "vcan0", 500000))
+
+
+def test_socketcan_bitrate_reads_ip_json(monkeypatch) -> None:
+    import subprocess
+
+    import dbw_bridge.runtime.bus as runtime_bus
+
+    output = '[{"ifname":"can0","linkinfo":{"info_kind":"can","info_data":{"bittiming":{"bitrate":500000}}}}]'
+    monkeypatch.setattr(runtime_bus.shutil, "which", lambda name: "/sbin/ip")
+    monkeypatch.setattr(runtime_bus.subprocess, "run",
+                        lambda *a, **k: subprocess.CompletedProcess(a, 0, stdout=output, stderr=""))
+    assert runtime_bus.socketcan_bitrate("can0") == 500000
+    vcan = '[{"ifname":"vcan0","linkinfo":{"info_kind":"vcan"}}]'
+    monkeypatch.setattr(runtime_bus.subprocess, "run",
+                        lambda *a, **k: subprocess.CompletedProcess(a, 0, stdout=vcan, stderr=""))
+    assert runtime_bus.socketcan_bitrate("vcan0") is None
