@@ -115,12 +115,10 @@ def tight_loop(cycles: int) -> None:
     vehicle.inputs.speed_kph = 36.0
     vehicle.inputs.direction = 1
     vehicle.inputs.target_speed = 10.0
-    plan = vehicle._plan  # (name, frame_id, period, sender)
     per_cycle: list[list[can.Message]] = []
     for k in range(cycles + 200 + COLD_CYCLES):
         vehicle.inputs.engage_request = k >= 50
-        per_cycle.append([vehicle.frame(name, fid, sender) for name, fid, period, sender in plan
-                          if k % max(1, round(period / 0.01)) == 0])
+        per_cycle.append(vehicle.frames_for_cycle(k))
     vehicle.bus.shutdown()
     bridge = Bridge(config)
     period = config.cycle_time

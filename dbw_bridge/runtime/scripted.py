@@ -72,8 +72,12 @@ class ScriptedVehicle:
 
     # --- lifecycle
 
-    def start(self) -> ScriptedVehicle:
-        for target, name in ((self._send_loop, "vehicle-tx"), (self._recv_loop, "vehicle-rx")):
+    def start(self, send: bool = True) -> ScriptedVehicle:
+        """Start recording, and sending unless ``send`` is false (a silent listener)."""
+        loops = ((self._send_loop, "vehicle-tx"), (self._recv_loop, "vehicle-rx")) if send else (
+            (self._recv_loop, "vehicle-rx"),
+        )
+        for target, name in loops:
             thread = threading.Thread(target=target, name=name, daemon=True)
             thread.start()
             self._threads.append(thread)
@@ -125,6 +129,14 @@ class ScriptedVehicle:
         data = sender.protect(self.codec.encode(name, self.payload(name)))
         return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
 
+    def frames_for_cycle(self, k: int) -> list[can.Message]:
+        """The reports due in 10 ms cycle ``k`` (each call advances their E2E counters)."""
+        return [
+            self.frame(name, frame_id, sender)
+            for name, frame_id, period, sender in self._plan
+            if k % max(1, round(period / 0.01)) == 0
+        ]
+
     def _send_loop(self) -> None:
         t0 = time.monotonic()
         k = 0
@@ -133,12 +145,11 @@ class ScriptedVehicle:
             delay = now - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            for name, frame_id, period, sender in self._plan:
-                if k % max(1, round(period / 0.01)) == 0:
-                    try:
-                        self.bus.send(self.frame(name, frame_id, sender))
-                    except can.CanError:
-                        self._send_errors += 1
+            for msg in self.frames_for_cycle(k):
+                try:
+                    self.bus.send(msg)
+                except can.CanError:
+                    self._send_errors += 1
             k += 1
 
     def _recv_loop(self) -> None:
@@ -153,6 +164,12 @@ class ScriptedVehicle:
                     self.received.append((time.monotonic(), msg))
 
     # --- what was received
+
+    def messages(self, name: str) -> list[can.Message]:
+        """Every received frame of message ``name``, as received."""
+        frame_id = self.codec.message(name).frame_id
+        with self._lock:
+            return [m for _, m in self.received if m.arbitration_id == frame_id]
 
     def frames(self, name: str) -> list[tuple[float, dict[str, float | int]]]:
         """``(receive time, decoded values)`` of every received frame of message ``name``."""

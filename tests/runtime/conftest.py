@@ -46,12 +46,9 @@ def vehicle(reference_config: BridgeConfig, channel: str) -> Iterator[ScriptedVe
 def listener(reference_config: BridgeConfig, channel: str) -> Iterator[ScriptedVehicle]:
     """A recorder on the test's channel that sends nothing (a vehicle whose send loop never starts)."""
     car = ScriptedVehicle(can.Bus(interface="virtual", channel=channel), reference_config.dbc_path)
-    thread = threading.Thread(target=car._recv_loop, daemon=True)
-    thread.start()
+    car.start(send=False)
     yield car
-    car._stop.set()
-    thread.join(2.0)
-    car.bus.shutdown()
+    car.stop()
 
 
 @pytest.fixture

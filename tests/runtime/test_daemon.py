@@ -95,10 +95,8 @@ def test_steady_frames_when_not_engaged(virtual_factory, listener, start_daemon)
     assert all(v["THROTTLE_ENABLE"] == 0 and v["THROTTLE_PEDAL_CMD"] == 0 for _, v in throttle)
     assert all(v["BRAKE_ENABLE"] == 0 and v["BRAKE_PEDAL_CMD"] == 0 for _, v in brake)
     assert all(v["DBW_STATE"] == DbwState.OFF for _, v in status)  # no vehicle: inputs time out
-    with listener._lock:
-        raw = [m for _, m in listener.received]
-    for frame_id in (0x200, 0x201, 0x202):
-        assert _e2e_ok([m for m in raw if m.arbitration_id == frame_id], frame_id)
+    for name, frame_id in (("THROTTLE_CMD", 0x200), ("BRAKE_CMD", 0x201), ("DBW_STATUS", 0x202)):
+        assert _e2e_ok(listener.messages(name), frame_id), name
     stats = running.daemon.stats
     assert stats.tx_errors == 0 and stats.rx_dropped == 0 and stats.bus_opens == 1
 
