@@ -37,13 +37,13 @@ class TxMessage:
 
     ``values`` is a dict the node updates in place before each :meth:`frame`
     (every signal must be present; COUNTER and CHECKSUM are placeholders
-    overwritten by the E2E sender). Encoded payloads are memoised by the
-    values, since most periodic frames repeat their content.
+    overwritten by the E2E sender). With ``memo`` the encoded payloads are
+    memoised by the values, for messages whose content mostly repeats.
     """
 
     __slots__ = ("_encode", "_memo", "_protect", "_sender", "frame_id", "is_extended_id", "name", "values")
 
-    def __init__(self, codec: DbcCodec, name: str, e2e: str = REFERENCE_E2E) -> None:
+    def __init__(self, codec: DbcCodec, name: str, e2e: str = REFERENCE_E2E, memo: bool = True) -> None:
         layout = codec.message(name)
         self.name = layout.name
         self.frame_id = layout.frame_id
@@ -52,19 +52,23 @@ class TxMessage:
         self._sender = E2ESender(make_scheme(e2e, layout.length), layout.frame_id)
         self.values: dict[str, float | int] = {s.name: 0 for s in layout.signals}
         self._protect = self._sender.protect
-        self._memo: dict[tuple, bytes] = {}
+        self._memo: dict[tuple, bytes] | None = {} if memo else None
 
     def frame(self, now: float) -> can.Message:
         """Encode :attr:`values` into a protected frame stamped ``now``."""
         values = self.values
-        key = tuple(values.values())
-        payload = self._memo.get(key)
-        if payload is None:
-            payload = self._encode(values)
-            if len(self._memo) >= 4096:
-                self._memo.clear()
-            self._memo[key] = payload
-        data = self._protect(payload)
+        memo = self._memo
+        if memo is None:
+            data = self._protect(self._encode(values))
+        else:
+            key = tuple(values.values())
+            payload = memo.get(key)
+            if payload is None:
+                payload = self._encode(values)
+                if len(memo) >= 4096:
+                    memo.clear()
+                memo[key] = payload
+            data = self._protect(payload)
         return can.Message(timestamp=now, arbitration_id=self.frame_id, data=data,
                            is_extended_id=self.is_extended_id, check=False)
 

@@ -21,10 +21,10 @@ import functools
 import math
 import random
 import re
-from collections.abc import Sequence
 from array import array
-from dataclasses import dataclass
-from typing import NamedTuple
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import Any, NamedTuple
 
 import can
 import numpy as np
@@ -37,6 +37,7 @@ __all__ = [
     "CorruptByte",
     "Delay",
     "Drop",
+    "FAULT_KINDS",
     "Fault",
     "FreezeCounter",
     "StopNode",
@@ -44,6 +45,7 @@ __all__ = [
     "crc15",
     "frame_bits",
     "frame_bits_array",
+    "make_fault",
     "stuff_bit_count",
 ]
 
@@ -270,6 +272,53 @@ class StopNode(Fault):
 
     def stop_time(self, node: str) -> float | None:
         return self.start if node == self.node else None
+
+
+#: Scenario names of the fault kinds.
+FAULT_KINDS: dict[str, type[Fault]] = {
+    "drop": Drop,
+    "delay": Delay,
+    "corrupt": CorruptByte,
+    "freeze_counter": FreezeCounter,
+    "stop_node": StopNode,
+}
+
+
+def make_fault(spec: Mapping[str, Any], frame_id_of: Callable[[str], int] | None = None) -> Fault:
+    """A fault from a scenario mapping, e.g. ``{"kind": "drop", "frame_ids": ["LON_TARGET"], "start": 10}``.
+
+    ``frame_ids`` may hold ints, hex strings (``"0x300"``) or message names,
+    which ``frame_id_of`` resolves (e.g. ``lambda n: codec.message(n).frame_id``).
+
+    :raises ValueError: unknown kind or key, or an ID that cannot be resolved.
+    """
+    spec = dict(spec)
+    kind = spec.pop("kind", None)
+    cls = FAULT_KINDS.get(kind)  # type: ignore[arg-type]
+    if cls is None:
+        raise ValueError(f"unknown fault kind {kind!r}; known: {', '.join(FAULT_KINDS)}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(spec) - known)
+    if unknown:
+        raise ValueError(f"fault {kind!r}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    ids = spec.get("frame_ids")
+    if ids is not None:
+        items = [ids] if isinstance(ids, (int, str)) else list(ids)
+        resolved = []
+        for item in items:
+            if isinstance(item, int):
+                resolved.append(item)
+            elif isinstance(item, str) and item.lower().startswith("0x"):
+                resolved.append(int(item, 16))
+            elif isinstance(item, str) and frame_id_of is not None:
+                try:
+                    resolved.append(int(frame_id_of(item)))
+                except (KeyError, ValueError) as error:
+                    raise ValueError(f"fault {kind!r}: unknown message {item!r}: {error}") from None
+            else:
+                raise ValueError(f"fault {kind!r}: cannot resolve frame id {item!r}")
+        spec["frame_ids"] = tuple(resolved)
+    return cls(**spec)
 
 
 # -- bus load -------------------------------------------------------------------

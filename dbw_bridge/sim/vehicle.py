@@ -210,9 +210,9 @@ class SimVehicle:
         self.period_s = period_s
 
         codec = self.codec
-        self._speed_tx = TxMessage(codec, "VEHICLE_SPEED_RPT")
+        self._speed_tx = TxMessage(codec, "VEHICLE_SPEED_RPT", memo=False)
         self._gear_tx = TxMessage(codec, "GEAR_RPT")
-        self._imu_tx = TxMessage(codec, "IMU_RPT")
+        self._imu_tx = TxMessage(codec, "IMU_RPT", memo=False)
         self._driver_tx = TxMessage(codec, "DRIVER_RPT")
         self._throttle = _Pedal(codec, "THROTTLE_CMD", "THROTTLE_PEDAL_CMD", "THROTTLE_ENABLE", max_counter_delta)
         self._brake = _Pedal(codec, "BRAKE_CMD", "BRAKE_PEDAL_CMD", "BRAKE_ENABLE", max_counter_delta)

@@ -310,3 +310,22 @@ def test_bus_load_meter_as_a_tap():
     before = meter.total_bits
     meter("x", remote, 1.0)
     assert meter.total_bits - before == frame_bits(0x7, b"", is_remote_frame=True, dlc=2)
+
+
+def test_make_fault_from_a_scenario_mapping():
+    from dbw_bridge.sim.faults import make_fault
+
+    ids = {"LON_TARGET": 0x300}
+    drop = make_fault({"kind": "drop", "frame_ids": ["LON_TARGET", "0x201", 0x200], "start": 10.0,
+                       "probability": 0.5}, ids.__getitem__)
+    assert isinstance(drop, Drop) and drop.frame_ids == (0x300, 0x201, 0x200) and drop.start == 10.0
+    assert isinstance(make_fault({"kind": "stop_node", "node": "planner", "start": 3.0}), StopNode)
+    assert make_fault({"kind": "delay", "delay_s": 0.2, "frame_ids": "0x100"}).frame_ids == (0x100,)
+    with pytest.raises(ValueError, match="unknown fault kind"):
+        make_fault({"kind": "explode"})
+    with pytest.raises(ValueError, match="unknown key"):
+        make_fault({"kind": "drop", "prob": 0.5})
+    with pytest.raises(ValueError, match="unknown message"):
+        make_fault({"kind": "drop", "frame_ids": ["NOPE"]}, ids.__getitem__)
+    with pytest.raises(ValueError, match="cannot resolve"):
+        make_fault({"kind": "drop", "frame_ids": ["NOPE"]})
