@@ -207,10 +207,22 @@ class BenchNetwork:
     engage_gaps: tuple[tuple[float, float], ...] = ()
 
 
-def build_network(scenario: Scenario, profile: str | Path | SpeedProfile | None = None,
-                  duration: float | None = None, on_cycle: Callable[[Bridge, float], None] | None = None,
-                  config: BridgeConfig | None = None) -> BenchNetwork:
-    """The scenario's nodes and faults on a :class:`SimNetwork` (not started).
+@dataclass
+class ScenarioNodes:
+    """The scenario's nodes and faults, not yet on a network."""
+
+    config: BridgeConfig
+    profile: SpeedProfile
+    duration: float
+    nodes: dict[str, Any]
+    faults: list[Any]
+
+
+def build_nodes(scenario: Scenario, profile: str | Path | SpeedProfile | None = None,
+                duration: float | None = None, on_cycle: Callable[[Bridge, float], None] | None = None,
+                config: BridgeConfig | None = None, with_bridge: bool = True,
+                with_planner: bool = True) -> ScenarioNodes:
+    """Instantiate the scenario's vehicle, planner and bridge nodes and its faults.
 
     :param profile: replaces the scenario's profile (``--cycle``).
     :param duration: replaces the scenario's duration.
@@ -238,21 +250,23 @@ def build_network(scenario: Scenario, profile: str | Path | SpeedProfile | None 
     if params is not None:
         vehicle_params.pop("params", None)
         offered["params"] = params
+        if not scenario.overrides.is_default:
+            needed.append("params")
     if scenario.overrides.grade != 0.0:
         offered["grade"] = _grade_source(scenario, prof)
         needed.append("grade")
-    if not scenario.overrides.is_default:
-        needed += [k for k in ("params",) if params is not None]
-    vehicle = _construct(scenario.vehicle.cls, "vehicle", offered, needed, vehicle_params, source)
-    planner = _construct(scenario.planner.cls, "planner",
-                         {"profile": prof, "dbc": dbc, "engage_at": scenario.engage_at, "time_offset_s": start,
-                          "engage_gaps": scenario.engage_gaps},
-                         ["profile"] + (["engage_gaps"] if scenario.engage_gaps else []), scenario.planner.params,
-                         source)
-    bridge_node = _construct(scenario.bridge.cls, "bridge",
-                             {"config": config, "on_cycle": on_cycle, "log_events": False},
-                             ["config"], scenario.bridge.params, source)
-
+    nodes: dict[str, Any] = {"vehicle": _construct(scenario.vehicle.cls, "vehicle", offered, needed,
+                                                   vehicle_params, source)}
+    if with_planner:
+        nodes["planner"] = _construct(
+            scenario.planner.cls, "planner",
+            {"profile": prof, "dbc": dbc, "engage_at": scenario.engage_at, "time_offset_s": start,
+             "engage_gaps": scenario.engage_gaps},
+            ["profile"] + (["engage_gaps"] if scenario.engage_gaps else []), scenario.planner.params, source)
+    if with_bridge:
+        nodes["bridge"] = _construct(scenario.bridge.cls, "bridge",
+                                     {"config": config, "on_cycle": on_cycle, "log_events": False},
+                                     ["config"], scenario.bridge.params, source)
     faults = []
     for spec in scenario.faults:
         ids: list[int] = []
@@ -261,13 +275,20 @@ def build_network(scenario: Scenario, profile: str | Path | SpeedProfile | None 
                 raise ConfigError(f"{source}: {spec.where}.message: {name!r} is not a message of {config.dbc_path}")
             ids.append(config.codec.message(name).frame_id)
         faults.append(spec.build(tuple(ids) if ids else None))
-    nodes = {"vehicle": vehicle, "planner": planner, "bridge": bridge_node}
+    return ScenarioNodes(config, prof, float(duration), nodes, faults)
+
+
+def build_network(scenario: Scenario, profile: str | Path | SpeedProfile | None = None,
+                  duration: float | None = None, on_cycle: Callable[[Bridge, float], None] | None = None,
+                  config: BridgeConfig | None = None) -> BenchNetwork:
+    """The scenario's nodes and faults on a :class:`SimNetwork` (not started); see :func:`build_nodes`."""
+    built = build_nodes(scenario, profile, duration, on_cycle, config)
     try:
-        network = SimNetwork(nodes, faults=faults, seed=scenario.seed)
+        network = SimNetwork(built.nodes, faults=built.faults, seed=scenario.seed)
     except ValueError as error:
-        raise ConfigError(f"{source}: faults: {error}") from None
-    return BenchNetwork(network, config, prof, float(duration), bridge_node, scenario.fault_onsets,
-                        scenario.engage_gaps)
+        raise ConfigError(f"{scenario.source}: faults: {error}") from None
+    return BenchNetwork(network, built.config, built.profile, built.duration, built.nodes["bridge"],
+                        scenario.fault_onsets, scenario.engage_gaps)
 
 
 # --- streaming outputs --------------------------------------------------------------------
@@ -965,3 +986,125 @@ def summary_rows(result: BenchResult) -> list[tuple[str, str, str, str]]:
     for c in goals.values():  # anything not shown yet
         rows.append((c.name, str(c.value), c.goal, "PASS" if c.passed else "FAIL"))
     return rows
+
+
+# --- the simulated nodes in real time on a real bus -----------------------------------------
+
+
+@dataclass
+class BusRunStats:
+    """What :func:`run_on_bus` did."""
+
+    sim_seconds: float = 0.0
+    frames_sent: int = 0
+    frames_received: int = 0
+    frames_dropped: int = 0
+    send_errors: int = 0
+    late_polls: int = 0  # polls that ran more than 1 ms after their deadline
+    max_lateness_s: float = 0.0
+
+
+def run_on_bus(nodes: Mapping[str, Any], bus: can.BusABC, faults: Sequence[Any] = (),
+               duration: float | None = None, should_stop: Callable[[], bool] | None = None,
+               seed: int = 0, clock: Callable[[], float] = time.monotonic,
+               on_frame: Callable[[str, can.Message, float], None] | None = None) -> BusRunStats:
+    """Run simulated nodes in real time on a python-can bus until ``duration`` or ``should_stop()``.
+
+    Each node is polled at its own absolute deadlines (``next_wakeup``, or every
+    1 ms without it) on a clock that starts at 0; between deadlines the bus is
+    read, and every received frame goes to every node. Frames a node sends are
+    passed through ``faults`` (as on :class:`SimNetwork`), sent on the bus and
+    also handed to the other local nodes, since a bus does not echo a
+    sender's own frames. A late wake-up makes one poll late, never the
+    schedule drift (the next deadline is computed from the schedule, not from
+    the wake-up).
+
+    :raises BusError: the bus failed to send or receive.
+    """
+    import heapq
+    import random as _random
+
+    from dbw_bridge.errors import BusError
+
+    stats = BusRunStats()
+    rng = _random.Random(seed)
+    names = list(nodes)
+    stop_at = {n: min((t for f in faults if (t := f.stop_time(n)) is not None), default=math.inf) for n in names}
+    due: dict[str, float] = {n: 0.0 for n in names}
+    delayed: list[tuple[float, int, str, can.Message]] = []
+    seq = 0
+    t0 = clock()
+    for node in nodes.values():
+        node.start(0.0)
+
+    def deliver(sender: str, msg: can.Message, now: float) -> None:
+        msg.timestamp = now
+        try:
+            bus.send(msg)
+        except can.CanError as error:
+            stats.send_errors += 1
+            log.warning("sim: send failed: %s", error)
+        stats.frames_sent += 1
+        for name in names:
+            if name != sender and now < stop_at[name]:
+                nodes[name].on_frame(msg, now)
+        if on_frame is not None:
+            on_frame(sender, msg, now)
+
+    def send(sender: str, msg: can.Message, now: float) -> None:
+        nonlocal seq
+        delay = 0.0
+        for fault in faults:
+            result, extra = fault.apply(sender, msg, now, rng)
+            if result is None:
+                stats.frames_dropped += 1
+                return
+            msg, delay = result, delay + extra
+        if delay > 0:
+            seq += 1
+            heapq.heappush(delayed, (now + delay, seq, sender, msg))
+        else:
+            deliver(sender, msg, now)
+
+    while True:
+        now = clock() - t0
+        if (duration is not None and now >= duration) or (should_stop is not None and should_stop()):
+            break
+        while delayed and delayed[0][0] <= now:
+            _, _, sender, msg = heapq.heappop(delayed)
+            deliver(sender, msg, now)
+        for name in names:
+            deadline = due[name]
+            if deadline > now or deadline >= stop_at[name]:
+                continue
+            lateness = now - deadline
+            if lateness > 0.001:
+                stats.late_polls += 1
+            stats.max_lateness_s = max(stats.max_lateness_s, lateness)
+            node = nodes[name]
+            for msg in node.poll(deadline):
+                send(name, msg, deadline)
+            wakeup = getattr(node, "next_wakeup", None)
+            nxt = wakeup(deadline) if wakeup is not None else deadline + 0.001
+            due[name] = nxt if nxt > deadline else deadline + 0.001
+        next_deadline = min([d for n, d in due.items() if d < stop_at[n]] + ([delayed[0][0]] if delayed else [])
+                            + ([duration] if duration is not None else []), default=now + 0.1)
+        timeout = next_deadline - (clock() - t0)
+        # read the bus until the next deadline (at least one non-blocking read per pass)
+        while True:
+            try:
+                msg = bus.recv(timeout=max(timeout, 0.0))
+            except can.CanError as error:
+                raise BusError(f"sim: receive failed: {error}") from error
+            if msg is None:
+                break
+            stats.frames_received += 1
+            rx_now = clock() - t0
+            for name in names:
+                if rx_now < stop_at[name]:
+                    nodes[name].on_frame(msg, rx_now)
+            timeout = next_deadline - (clock() - t0)
+            if timeout <= 0:
+                break
+        stats.sim_seconds = clock() - t0
+    return stats

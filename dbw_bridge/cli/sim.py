@@ -1,0 +1,96 @@
+"""``dbw-bridge sim --interface I --channel C [--planner] [--scenario FILE]``: the simulated vehicle on a real bus.
+
+Runs the scenario's vehicle node (and, with ``--planner``, its planner) in
+real time on a python-can bus, for a bench where the bridge runs on its own
+hardware (``dbw-bridge run`` on another machine or process). Nodes are polled
+at absolute deadlines; the scenario's faults and driver actions apply as in
+``dbw-bridge bench``.
+
+``sim`` has sub-commands of its own (``dbw-bridge sim NAME ...``); without one
+it runs the real-time vehicle. Another module adds a sub-command by listing
+its ``add_*_subparser(subparsers)`` function in :data:`SIM_SUBCOMMANDS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import signal
+import threading
+from pathlib import Path
+
+import can
+
+from dbw_bridge.errors import BusError, ConfigError
+from dbw_bridge.sim.bench import build_nodes, run_on_bus
+from dbw_bridge.sim.scenario import builtin_scenario_path, load_scenario
+
+log = logging.getLogger(__name__)
+
+EXIT_OK = 0
+EXIT_NO_BUS = 3
+
+#: ``"package.module:add_function"`` of each ``sim`` sub-command, in ``--help`` order.
+SIM_SUBCOMMANDS: tuple[str, ...] = ()
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "sim",
+        help="run the simulated vehicle (and planner) in real time on a CAN bus",
+        description="Run the simulated vehicle of --scenario (and with --planner its planner) in real time on a "
+                    "python-can bus, for a bridge running elsewhere (`dbw-bridge run`). Stops after --duration "
+                    "or on SIGINT/SIGTERM. Exit codes: 0 clean stop, 2 bad scenario or flags, 3 bus not available.",
+    )
+    parser.add_argument("--interface", default="socketcan", metavar="I",
+                        help="python-can interface: socketcan, virtual, pcan, ... (default: %(default)s)")
+    parser.add_argument("--channel", default="vcan0", metavar="C", help="channel (default: %(default)s)")
+    parser.add_argument("--bitrate", type=int, metavar="B", help="bitrate [bit/s] for interfaces that set it")
+    parser.add_argument("--scenario", metavar="FILE", help="scenario YAML (default: configs/scenarios/urban.yaml)")
+    parser.add_argument("--cycle", metavar="CSV", help="drive cycle CSV instead of the scenario's profile")
+    parser.add_argument("--planner", action="store_true", help="also run the simulated planner (LON_TARGET)")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="stop after S seconds (default: the scenario's duration; 0 = until stopped)")
+    parser.set_defaults(func=_run)
+    commands = parser.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", required=False)
+    for entry in SIM_SUBCOMMANDS:
+        module, _, function = entry.partition(":")
+        getattr(importlib.import_module(module), function)(commands)
+
+
+def _run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(Path(args.scenario) if args.scenario else builtin_scenario_path("urban"))
+    if args.duration is not None and args.duration < 0:
+        raise ConfigError(f"--duration: expected >= 0 seconds, got {args.duration}")
+    built = build_nodes(scenario, profile=args.cycle, with_bridge=False, with_planner=args.planner)
+    duration = built.duration if args.duration is None else (args.duration or None)
+    stop = threading.Event()
+
+    def handler(signum: int, frame: object) -> None:
+        log.info("%s received: stopping", signal.Signals(signum).name)
+        stop.set()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGTERM, handler)
+    kwargs = {"bitrate": args.bitrate} if args.bitrate else {}
+    try:
+        bus = can.Bus(interface=args.interface, channel=args.channel, ignore_config=True, **kwargs)
+    except (can.CanError, OSError, ValueError, ImportError) as error:
+        log.error("cannot open %s %s: %s", args.interface, args.channel, error)
+        return EXIT_NO_BUS
+    log.info("dbw-bridge sim: %s on %s %s (%s), %s", ", ".join(built.nodes), args.interface, args.channel,
+             built.profile.name, f"{duration:g} s" if duration else "until stopped")
+    try:
+        stats = run_on_bus(built.nodes, bus, built.faults, duration=duration, should_stop=stop.is_set,
+                           seed=scenario.seed)
+    except BusError as error:
+        log.error("%s", error)
+        return EXIT_NO_BUS
+    finally:
+        bus.shutdown()
+    print(f"sim: {stats.sim_seconds:.1f} s, {stats.frames_sent} frames sent, {stats.frames_received} received, "
+          f"{stats.frames_dropped} dropped by faults, {stats.send_errors} send errors, "
+          f"{stats.late_polls} polls > 1 ms late (max {stats.max_lateness_s * 1000:.1f} ms)")
+    return EXIT_OK
