@@ -27,6 +27,8 @@ SUBCOMMANDS: tuple[str, ...] = (
     "dbw_bridge.cli.run",
     "dbw_bridge.cli.replay",
     "dbw_bridge.cli.calibrate",
+    "dbw_bridge.cli.bench",
+    "dbw_bridge.cli.sim",
 )
 
 EXIT_OK = 0
