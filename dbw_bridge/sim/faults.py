@@ -137,9 +137,11 @@ class Drop(Fault):
         self._left = 0
 
     def reset(self) -> None:
+        """End any burst in progress."""
         self._left = 0
 
-    def apply(self, sender, msg, now, rng):
+    def apply(self, sender: str, msg: can.Message, now: float,
+              rng: random.Random) -> tuple[can.Message | None, float]:
         if not self.matches(sender, msg, now):
             return msg, 0.0
         if self._left > 0:
@@ -165,7 +167,8 @@ class Delay(Fault):
         if not self.delay_s > 0:
             raise ValueError(f"Delay: delay_s must be > 0, got {self.delay_s}")
 
-    def apply(self, sender, msg, now, rng):
+    def apply(self, sender: str, msg: can.Message, now: float,
+              rng: random.Random) -> tuple[can.Message | None, float]:
         if self.matches(sender, msg, now):
             return msg, self.delay_s
         return msg, 0.0
@@ -195,7 +198,8 @@ class CorruptByte(Fault):
         if not 0.0 <= self.probability <= 1.0:
             raise ValueError(f"CorruptByte: probability must be in 0..1, got {self.probability}")
 
-    def apply(self, sender, msg, now, rng):
+    def apply(self, sender: str, msg: can.Message, now: float,
+              rng: random.Random) -> tuple[can.Message | None, float]:
         if not self.matches(sender, msg, now) or self.byte_index >= len(msg.data):
             return msg, 0.0
         if self.probability < 1.0 and rng.random() >= self.probability:
@@ -236,7 +240,8 @@ class FreezeCounter(Fault):
             scheme = self._schemes[dlc] = make_scheme(self.scheme, dlc)
         return scheme
 
-    def apply(self, sender, msg, now, rng):
+    def apply(self, sender: str, msg: can.Message, now: float,
+              rng: random.Random) -> tuple[can.Message | None, float]:
         if (self.sender is not None and sender != self.sender) or (
                 self._id_set is not None and msg.arbitration_id not in self._id_set):
             return msg, 0.0
