@@ -285,6 +285,8 @@ class SimVehicle:
     # -- inputs -------------------------------------------------------------
 
     def _driver(self, now: float) -> tuple[float, float, bool]:
+        if not self.driver_events:
+            return 0.0, 0.0, False
         brake = throttle = 0.0
         disengage = False
         for event in self.driver_events:
@@ -344,8 +346,8 @@ class SimVehicle:
         if self.accel_noise_mps2:
             accel += self.rng.gauss(0.0, self.accel_noise_mps2)
         values = self._imu_tx.values
-        values["PITCH_ANGLE"] = round(max(-90.0, min(90.0, pitch)), 2)
-        values["LONG_ACCEL"] = round(max(-32.768, min(32.767, accel)), 3)
+        values["PITCH_ANGLE"] = round(-90.0 if pitch < -90.0 else 90.0 if pitch > 90.0 else pitch, 2)
+        values["LONG_ACCEL"] = round(-32.768 if accel < -32.768 else 32.767 if accel > 32.767 else accel, 3)
         values["IMU_VALID"] = 1
         return self._imu_tx.frame(now)
 
