@@ -289,7 +289,7 @@ class Bridge:
         for role in self._required:
             if not fresh[role]:
                 faults |= _ROLE_TIMEOUT_BITS.get(role, _IMPLAUSIBLE)
-                if role not in self._timed_out:
+                if role not in self._timed_out and stamp[role] != _NEVER:  # never seen: not an event
                     self._timed_out.add(role)
                     self.stats.timeouts[role] += 1
                     self._event(now, "fault", f"{role} timed out")
@@ -467,6 +467,32 @@ class Bridge:
         if not (math.isfinite(command.throttle_pct) and math.isfinite(command.brake_pct)):
             raise ArithmeticError(f"controller returned a non-finite command {command!r}")
         return command
+
+    def shutdown_frames(self, now: float) -> list[can.Message]:
+        """The last frames before the shell closes the bus: ENABLE = 0, 0 % and DBW_STATE OFF.
+
+        The bridge is OFF afterwards; the E2E counters continue from the last cycle.
+        """
+        previous = self.state
+        self.state = DbwState.OFF
+        self._envelope.reset()
+        if previous != DbwState.OFF:
+            self._event(now, "transition", f"{previous.name} -> OFF (shutdown)")
+        faults = int(self.last_cycle.faults) if self.last_cycle is not None else 0
+        frames = []
+        for role, tx in self._tx.items():
+            if role in ("throttle", "brake"):
+                values = {"command": 0.0, "enable": 0.0}
+            elif role == "status":
+                values = {"state": self._states["OFF"]}  # type: ignore[index]
+                if "fault_flags" in tx.fields:
+                    values["fault_flags"] = faults
+                if "accel_cmd" in tx.fields:
+                    values["accel_cmd"] = 0.0
+            else:
+                values = {"command": 0.0}
+            frames.append(tx.frame(values, now))
+        return frames
 
     def _emergency(self, now: float) -> list[can.Message]:
         """Frames for a cycle whose own processing raised: throttle 0, brake held or ramping."""

@@ -412,3 +412,31 @@ def test_envelope_never_both_pedals(config):
     for c in h.run(0.5):
         throttle, _, brake, _ = pedals(c)
         assert not (throttle > 0 and brake > 0)
+
+
+def test_shutdown_frames_disable_everything_and_continue_counters(config):
+    h = engaged(config)
+    last = {f.arbitration_id: decode(f)["COUNTER"] for c in h.cycles[-2:] for f in c.frames}
+    frames = h.bridge.shutdown_frames(h.t + 0.01)
+    assert sorted(f.arbitration_id for f in frames) == [0x200, 0x201, 0x202]
+    for f in frames:
+        assert crc_ok(f)
+        assert decode(f)["COUNTER"] == (last[f.arbitration_id] + 1) % 16
+    values = {k: v for f in frames for k, v in decode(f).items()}
+    assert values["THROTTLE_ENABLE"] == 0 and values["BRAKE_ENABLE"] == 0
+    assert values["THROTTLE_PEDAL_CMD"] == 0 and values["BRAKE_PEDAL_CMD"] == 0
+    assert values["DBW_STATE"] == OFF
+    assert bridge_state(h) == OFF
+
+
+def test_inputs_never_seen_are_not_timeout_events(config):
+    h = make(config)
+    h.silenced = {"IMU_RPT"}
+    h.bridge.step(0.0)
+    assert h.bridge.stats.timeouts == {}
+    h.run(0.2)
+    h.silenced = set()
+    h.run(0.05)
+    h.silenced = {"IMU_RPT"}
+    h.run(0.1)
+    assert set(h.bridge.stats.timeouts) == {"pitch", "imu_valid"}

@@ -9,7 +9,7 @@
 
 from dbw_bridge.runtime.bus import BusOptionError, make_bus_factory, open_bus, receive_filters
 from dbw_bridge.runtime.clock import Clock, MonotonicClock
-from dbw_bridge.runtime.daemon import Daemon, DaemonOptions, DaemonStats, shutdown_frames
+from dbw_bridge.runtime.daemon import Daemon, DaemonOptions, DaemonStats
 from dbw_bridge.runtime.status import RateLimiter, StatusLine
 
 __all__ = [
@@ -24,5 +24,4 @@ __all__ = [
     "make_bus_factory",
     "open_bus",
     "receive_filters",
-    "shutdown_frames",
 ]

@@ -204,7 +204,7 @@ class Daemon:
             thread.join(timeout=max(1.0, 4 * self.options.rx_timeout))
         self._log_events()  # the last cycles' events, before the final frames change the state
         now = self.clock.monotonic()
-        frames = shutdown_frames(self.bridge, now)
+        frames = self.bridge.shutdown_frames(now)
         with self._bus_lock:
             bus, self._bus = self._bus, None
         if bus is not None and not self.options.listen_only:
@@ -520,37 +520,6 @@ class Daemon:
         log.log(level, fmt, *args, **kwargs)
 
 
-def shutdown_frames(bridge: Bridge, now: float) -> list[can.Message]:
-    """The last frames before the daemon stops: both pedals ENABLE = 0 at 0 %, DBW_STATE OFF.
-
-    Sets the bridge's state to OFF. The frames go through the bridge's own
-    E2E senders, so their counters continue the sequence the vehicle expects.
-    ``FAULT_FLAGS`` keeps the last cycle's faults.
-
-    Uses the bridge's private output table until the core has its own
-    ``Bridge.shutdown_frames(now)`` (asked of the lead).
-    """
-    bridge.state = DbwState.OFF
-    faults = int(bridge.last_cycle.faults) if bridge.last_cycle is not None else 0
-    states = bridge._states  # noqa: SLF001 - see the docstring
-    frames: list[can.Message] = []
-    for role, tx in bridge._tx.items():  # noqa: SLF001
-        if role in ("throttle", "brake"):
-            values: dict[str, float] = {"command": 0.0, "enable": 0.0}
-        elif role == "status":
-            if states is None:
-                continue
-            values = {"state": states["OFF"]}
-            if "fault_flags" in tx.fields:
-                values["fault_flags"] = faults
-            if "accel_cmd" in tx.fields:
-                values["accel_cmd"] = 0.0
-        else:
-            values = {"command": 0.0}
-        frames.append(tx.frame(values, now))
-    return frames
-
-
 def _bus_off(bus: can.BusABC) -> bool:
     """Whether the interface reports bus-off (interfaces that cannot tell say ACTIVE)."""
     try:
@@ -591,4 +560,4 @@ def _close(bus: can.BusABC) -> None:
         log.debug("bus shutdown raised: %s", error)
 
 
-__all__ = ["Daemon", "DaemonOptions", "DaemonStats", "shutdown_frames"]
+__all__ = ["Daemon", "DaemonOptions", "DaemonStats"]

@@ -13,7 +13,7 @@ import pytest
 from dbw_bridge.bridge import Bridge
 from dbw_bridge.config import BusConfig
 from dbw_bridge.errors import ConfigError
-from dbw_bridge.runtime import BusOptionError, Daemon, DaemonOptions, RateLimiter, StatusLine, shutdown_frames
+from dbw_bridge.runtime import BusOptionError, Daemon, DaemonOptions, RateLimiter, StatusLine
 from dbw_bridge.runtime.bus import bus_kwargs, check_interface, open_bus, receive_filters
 from dbw_bridge.runtime.status import format_status, percentile
 from dbw_bridge.safety import DbwState
@@ -47,7 +47,7 @@ def test_shutdown_frames_disable_both_pedals_and_report_off(reference_config) ->
     bridge = Bridge(reference_config)
     before = bridge.step(0.0)
     bridge.state = DbwState.ENGAGED  # as if engaged: shutdown must still say OFF
-    frames = {m.arbitration_id: m for m in shutdown_frames(bridge, 0.01)}
+    frames = {m.arbitration_id: m for m in bridge.shutdown_frames(0.01)}
     codec = reference_config.codec
     assert set(frames) == {0x200, 0x201, 0x202}
     throttle = codec.decode(0x200, bytes(frames[0x200].data))
