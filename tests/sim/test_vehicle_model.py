@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dbw_bridge.sim.vehicle_model import Gear, VehicleModel, VehicleParams, steady_state_accel
 
@@ -184,3 +186,22 @@ def test_params_and_step_validation():
     with pytest.raises(ValueError, match="unknown gear"):
         Gear.parse("X")
     assert Gear.parse("drive") is Gear.DRIVE and Gear.parse(1) is Gear.REVERSE
+
+_PEDAL = st.floats(-10.0, 110.0, allow_nan=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(_PEDAL, _PEDAL, st.sampled_from(list(Gear))), min_size=1, max_size=40),
+       st.floats(-0.3, 0.3), st.floats(-20.0, 40.0))
+def test_random_drives_stay_finite_and_physical(commands, grade, speed):
+    model = VehicleModel(grade=grade, speed=speed, gear=Gear.NEUTRAL)
+    for throttle, brake, gear in commands:
+        for _ in range(10):
+            before = model.speed
+            model.step(0.02, throttle, brake, gear)
+            assert math.isfinite(model.speed) and math.isfinite(model.position)
+            assert 0.0 <= model.throttle_pct <= 100.0 and 0.0 <= model.brake_pct <= 100.0
+            if gear is Gear.PARK:
+                assert model.speed == 0.0
+            # Friction never reverses the car within one step: a sign change goes through 0.
+            assert not (before > 0.0 > model.speed or before < 0.0 < model.speed)
