@@ -329,3 +329,9 @@ def test_make_fault_from_a_scenario_mapping():
         make_fault({"kind": "drop", "frame_ids": ["NOPE"]}, ids.__getitem__)
     with pytest.raises(ValueError, match="cannot resolve"):
         make_fault({"kind": "drop", "frame_ids": ["NOPE"]})
+
+
+def test_frames_in_flight_arrive_after_their_sender_stops():
+    frames, _ = _run([Delay(delay_s=0.03), StopNode(node="tx", start=0.025)], until=0.1)
+    # Sent at 0, 10, 20 ms (the node stops at 25 ms), each delivered 30 ms later.
+    assert [round(t, 3) for t, _, _ in frames] == [0.03, 0.04, 0.05]
