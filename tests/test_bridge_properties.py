@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from reference_car import DB, CarInputs, Harness, crc_ok, decode, load_reference_config
+from reference_car import CarInputs, Harness, crc_ok, decode, load_reference_config
 
 from dbw_bridge.bridge import Bridge
 from dbw_bridge.safety import DbwState

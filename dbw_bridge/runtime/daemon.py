@@ -43,7 +43,7 @@ from dbw_bridge.errors import BusError
 from dbw_bridge.runtime.bus import BusOptionError
 from dbw_bridge.runtime.clock import Clock, MonotonicClock
 from dbw_bridge.runtime.status import RateLimiter, StatusLine, format_status, percentile
-from dbw_bridge.safety import DbwState, Fault
+from dbw_bridge.safety import Fault
 
 log = logging.getLogger(__name__)
 
