@@ -120,6 +120,20 @@ class SpeedProfile:
             dist = h * (self._vabs[i] + self._vabs[i + 1]) / 2 + h * h * (self._m[i] - self._m[i + 1]) / 12
             pos.append(pos[-1] + self._seg_dir[i] * dist)
         self.knot_positions = tuple(pos)
+        # Per segment: the direction of the nearest moving segment before and after it.
+        moving = [v[i] != 0.0 or v[i + 1] != 0.0 for i in range(n - 1)]
+        self._dir_before: list[float | None] = [None] * (n - 1)
+        self._dir_after: list[float | None] = [None] * (n - 1)
+        last: float | None = None
+        for i in range(n - 1):
+            self._dir_before[i] = last
+            if moving[i]:
+                last = self._seg_dir[i]
+        last = None
+        for i in range(n - 2, -1, -1):
+            self._dir_after[i] = last
+            if moving[i]:
+                last = self._seg_dir[i]
         self.stops = self._find_stops(min_stop_s)
         self._stop_starts = [s.start for s in self.stops]
 
@@ -246,10 +260,7 @@ class SpeedProfile:
         # Inside a stop: previous movement before the middle, next one after.
         stop = self._stop_at(t)
         start, end = (stop.start, stop.end) if stop else (times[i], times[i + 1])
-        before = next((self._seg_dir[k] for k in range(i - 1, -1, -1)
-                       if v[k] != 0.0 or v[k + 1] != 0.0), None)
-        after = next((self._seg_dir[k] for k in range(i + 1, len(times) - 1)
-                      if v[k] != 0.0 or v[k + 1] != 0.0), None)
+        before, after = self._dir_before[i], self._dir_after[i]
         if before is None and after is None:
             return 1
         if after is None or (before is not None and t < (start + end) / 2):
