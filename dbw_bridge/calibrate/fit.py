@@ -450,8 +450,13 @@ def fit_table(data: Extracted, conf: CalibrationConf | None = None, source: str 
     if len(rows) < 2 or measured_rows < 2:
         have = [f"{cells.speed_edges[i]:g}-{cells.speed_edges[i + 1]:g} m/s"
                 for i in range(len(centres)) if covered[i].sum() >= 2]
+        if not have:
+            raise CalibrationDataError(
+                f"{source}: too little data: no speed bin has two cells with {conf.min_samples_per_cell} steady "
+                f"samples ({int(covered.sum())} such cell(s) in all, {steady} steady samples); a table needs at "
+                "least two speed rows of two commands each: drive longer")
         raise CalibrationDataError(
-            f"{source}: data at a single speed only: only {', '.join(have) or 'no speed bin'} has two or more "
+            f"{source}: data at a single speed only: only {', '.join(have)} has two or more "
             f"cells with {conf.min_samples_per_cell} steady samples; a table needs at least two such speed rows: "
             "drive the calibration at several speeds")
     table = CalibrationTable.from_points(points, source=source)

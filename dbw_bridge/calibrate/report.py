@@ -185,14 +185,17 @@ def write_figures(result: FitResult, directory: Path) -> list[Path]:
     written = []
 
     fig, ax = plt.subplots(figsize=(11, 6))
-    data = np.ma.masked_invalid(result.fitted_accel)
+    data = np.ma.masked_where(~result.covered | ~np.isfinite(result.fitted_accel), result.fitted_accel)
     image = ax.imshow(data, origin="lower", aspect="auto", cmap="coolwarm",
                       extent=(-0.5, len(cells.commands) - 0.5, -0.5, len(cells.speed_centres) - 0.5))
     fig.colorbar(image, ax=ax, label="fitted acceleration [m/s^2]")
     for i in range(len(cells.speed_centres)):
         for j in range(len(cells.commands)):
             n = int(cells.count[i, j])
-            if n:
+            if result.filled is not None and result.filled[i, j]:
+                ax.text(j, i, f"({result.fitted_accel[i, j]:.1f})", ha="center", va="center", fontsize=5,
+                        color="grey")
+            elif n:
                 ax.text(j, i, str(n), ha="center", va="center", fontsize=6,
                         color="black" if result.covered[i, j] else "grey")
     ax.set_xticks(range(len(cells.commands)), [f"{c:g}" for c in cells.commands], fontsize=7)
@@ -200,7 +203,8 @@ def write_figures(result: FitResult, directory: Path) -> list[Path]:
                                                     for i in range(len(cells.speed_centres))], fontsize=7)
     ax.set_xlabel("command [%] (brake < 0 < throttle)")
     ax.set_ylabel("speed bin [m/s]")
-    ax.set_title("fitted acceleration per cell (numbers: steady samples; blank: not covered)")
+    ax.set_title("fitted acceleration per cell (numbers: steady samples; blank: too little data,\n"
+                 "(a): the table's value there, filled from the neighbouring speeds)", fontsize=10)
     fig.tight_layout()
     path = directory / "heatmap.png"
     _save(fig, path)

@@ -64,3 +64,25 @@ def _run(args: argparse.Namespace) -> int:
           f"{result.duration_s:.0f} s simulated, {result.frames} frames")
     print(f"wrote {result.log_path}")
     return 0 if result.finished and not result.skipped else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m dbw_bridge.cli.calibrate_drive [options]``: the subcommand on its own."""
+    import sys
+
+    from dbw_bridge.cli import EXIT_BAD_INPUT, configure_logging
+    from dbw_bridge.errors import DbwError
+
+    parser = argparse.ArgumentParser(prog="python -m dbw_bridge.cli.calibrate_drive")
+    add_calibrate_drive_subparser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["calibrate-drive", *(sys.argv[1:] if argv is None else argv)])
+    configure_logging("INFO")
+    try:
+        return int(args.func(args))
+    except DbwError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
