@@ -28,10 +28,14 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from dbw_bridge.cli import main as cli_main  # noqa: E402
-from dbw_bridge.sim.calibration_drive import (  # noqa: E402
-    FULL_PROGRAMME, QUICK_PROGRAMME, model_map_error, run_calibration_drive)
-from dbw_bridge.sim.vehicle_model import VehicleParams  # noqa: E402
+from dbw_bridge.cli import main as cli_main
+from dbw_bridge.sim.calibration_drive import (
+    FULL_PROGRAMME,
+    QUICK_PROGRAMME,
+    model_map_error,
+    run_calibration_drive,
+)
+from dbw_bridge.sim.vehicle_model import VehicleParams
 
 REFERENCE_CONFIG = ROOT / "configs" / "reference.yaml"
 

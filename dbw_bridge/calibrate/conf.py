@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -60,14 +61,14 @@ class CalibrationConf:
         edges = self.speed_bin_edges_mps
         if len(edges) < 3:
             raise ValueError(f"speed_bin_edges_mps: need at least three edges (two bins), got {list(edges)}")
-        if any(not math.isfinite(e) for e in edges) or any(b <= a for a, b in zip(edges, edges[1:])):
+        if any(not math.isfinite(e) for e in edges) or any(b <= a for a, b in pairwise(edges)):
             raise ValueError(f"speed_bin_edges_mps: must be finite and strictly ascending, got {list(edges)}")
         if edges[0] < 0:
             raise ValueError(f"speed_bin_edges_mps: must not be negative, got {edges[0]}")
         commands = self.command_bins_pct
         if len(commands) < 2:
             raise ValueError(f"command_bins_pct: need at least two cells, got {list(commands)}")
-        if any(not -100.0 <= c <= 100.0 for c in commands) or any(b <= a for a, b in zip(commands, commands[1:])):
+        if any(not -100.0 <= c <= 100.0 for c in commands) or any(b <= a for a, b in pairwise(commands)):
             raise ValueError(f"command_bins_pct: must be strictly ascending within -100..100, got {list(commands)}")
         positive = ("sample_period_s", "filter_cutoff_hz", "max_delay_s", "max_gap_s", "max_pedal_rate_pct_s",
                     "max_jerk_mps3", "min_accel_step_mps2")
@@ -91,13 +92,13 @@ class CalibrationConf:
     def speed_centres(self) -> tuple[float, ...]:
         """Centre of each speed bin [m/s]."""
         edges = self.speed_bin_edges_mps
-        return tuple(0.5 * (a + b) for a, b in zip(edges, edges[1:]))
+        return tuple(0.5 * (a + b) for a, b in pairwise(edges))
 
     @property
     def command_edges(self) -> tuple[float, ...]:
         """Cell edges of the command grid [%]: halfway between centres, the ends open (+-inf)."""
         c = self.command_bins_pct
-        return (-math.inf, *(0.5 * (a + b) for a, b in zip(c, c[1:])), math.inf)
+        return (-math.inf, *(0.5 * (a + b) for a, b in pairwise(c)), math.inf)
 
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any] | None, where: str = SECTION) -> CalibrationConf:

@@ -101,7 +101,7 @@ def estimate_delay(pairs: Sequence[tuple[np.ndarray, np.ndarray]], dt: float, ma
 
     :raises CalibrationDataError: the command never changes (nothing to correlate).
     """
-    max_lag = max(1, int(round(max_delay_s / dt)))
+    max_lag = max(1, round(max_delay_s / dt))
     total = np.zeros(max_lag + 1)
     used = 0
     for command, accel in pairs:
@@ -112,7 +112,7 @@ def estimate_delay(pairs: Sequence[tuple[np.ndarray, np.ndarray]], dt: float, ma
         if not np.any(dc):
             continue
         n = len(dc)
-        size = 1 << int(math.ceil(math.log2(2 * n)))
+        size = 1 << math.ceil(math.log2(2 * n))
         spectrum = np.fft.rfft(da, size) * np.conj(np.fft.rfft(dc, size))
         corr = np.fft.irfft(spectrum, size)[: max_lag + 1]  # corr[k] = sum dc[i] * da[i + k]
         total += corr
@@ -157,8 +157,8 @@ def steady_mask(command: np.ndarray, accel: np.ndarray, speed: np.ndarray, dt: f
     """
     n = len(command)
     known = np.isfinite(command)
-    guard = int(math.ceil(0.6 / (conf.filter_cutoff_hz * dt)))
-    settle = int(math.ceil(conf.settle_time_s / dt))
+    guard = math.ceil(0.6 / (conf.filter_cutoff_hz * dt))
+    settle = math.ceil(conf.settle_time_s / dt)
     filled = np.where(known, command, 0.0)
     events = np.zeros(n, dtype=bool)
     if n > 1:
@@ -414,7 +414,7 @@ def fit_table(data: Extracted, conf: CalibrationConf | None = None, source: str 
         log.info("pedal-to-acceleration delay estimated at %.3f s", delay)
     else:
         delay = float(conf.delay_s)  # type: ignore[arg-type]
-    lag = int(round(delay / dt))
+    lag = round(delay / dt)
 
     speeds, commands, accels = [], [], []
     driven = steady = 0

@@ -70,7 +70,7 @@ def gap_warnings(result: FitResult, control: LonControllerConf | None = None) ->
     centres = cells.speed_centres
     rows = set(result.table.speeds)
     in_table = [i for i, v in enumerate(centres) if float(v) in rows]
-    warnings = list(f"{d}: not in the table (a row needs two covered cells)" for d in result.dropped_rows)
+    warnings = [f"{d}: not in the table (a row needs two covered cells)" for d in result.dropped_rows]
     for i in range(in_table[0] + 1, in_table[-1]):
         if i not in in_table:
             warnings.append(f"{_bin(result, i)}: no table row; the controller interpolates between the "
@@ -105,15 +105,16 @@ def gap_warnings(result: FitResult, control: LonControllerConf | None = None) ->
 def summary(result: FitResult) -> list[str]:
     """A few lines on the fit: rows, cells, samples, delay, residuals."""
     covered = int(result.covered.sum())
-    in_rows = sum(1 for s, _, _ in result.points)
+    in_rows = len(result.points)
     delay = f"{result.delay_s:.3f} s ({'estimated' if result.delay_estimated else 'given'})"
+    accel = "the IMU (long_accel)" if result.accel_source == "long_accel" else "differentiated speed"
+    commands = "the command frames" if result.command_source == "commands" else "the pedal reports"
     return [
         f"table: {len(result.table.speeds)} speed rows ({_pct_speeds(result.table.speeds)}), {in_rows} points",
         f"cells: {covered} of {result.covered.size} covered (>= {result.conf.min_samples_per_cell} steady samples)",
-        f"samples: {result.samples} on the grid, {result.driven} driven, {result.steady} steady "
-        f"({100.0 * result.steady / max(result.driven, 1):.0f} % of driven)",
-        f"acceleration from {'the IMU (long_accel)' if result.accel_source == 'long_accel' else 'differentiated speed'}, "
-        f"commands from {'the command frames' if result.command_source == 'commands' else 'the pedal reports'}",
+        (f"samples: {result.samples} on the grid, {result.driven} driven, {result.steady} steady "
+         f"({100.0 * result.steady / max(result.driven, 1):.0f} % of driven)"),
+        f"acceleration from {accel}, commands from {commands}",
         f"pedal-to-acceleration delay: {delay}",
         f"residual RMS (steady samples against their cell's fit): {result.residual_rms:.3f} m/s^2",
     ]

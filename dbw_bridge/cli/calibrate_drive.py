@@ -14,7 +14,11 @@ import logging
 from pathlib import Path
 
 from dbw_bridge.errors import ConfigError
-from dbw_bridge.sim.calibration_drive import FULL_PROGRAMME, QUICK_PROGRAMME, run_calibration_drive
+from dbw_bridge.sim.calibration_drive import (
+    FULL_PROGRAMME,
+    QUICK_PROGRAMME,
+    run_calibration_drive,
+)
 
 log = logging.getLogger(__name__)
 

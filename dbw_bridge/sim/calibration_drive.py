@@ -35,8 +35,16 @@ from dbw_bridge.sim.network import SimNetwork, periodic_wakeup
 from dbw_bridge.sim.vehicle import SimVehicle
 from dbw_bridge.sim.vehicle_model import VehicleParams, steady_state_accel
 
-__all__ = ["CalibrationDriver", "DriveProgramme", "DriveResult", "MapError", "model_map_error",
-           "run_calibration_drive", "FULL_PROGRAMME", "QUICK_PROGRAMME"]
+__all__ = [
+    "FULL_PROGRAMME",
+    "QUICK_PROGRAMME",
+    "CalibrationDriver",
+    "DriveProgramme",
+    "DriveResult",
+    "MapError",
+    "model_map_error",
+    "run_calibration_drive",
+]
 
 log = logging.getLogger(__name__)
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from paths import REFERENCE_CONFIG
 
 from dbw_bridge.calibrate import CalibrationConf, CalibrationDataError, calibrate
 from dbw_bridge.cli import main
@@ -21,9 +22,13 @@ from dbw_bridge.cli.calibrate_drive import add_calibrate_drive_subparser
 from dbw_bridge.config import load_config
 from dbw_bridge.control.calibration import CalibrationTable
 from dbw_bridge.errors import ConfigError
-from dbw_bridge.sim.calibration_drive import QUICK_PROGRAMME, DriveProgramme, model_map_error, run_calibration_drive
+from dbw_bridge.sim.calibration_drive import (
+    QUICK_PROGRAMME,
+    DriveProgramme,
+    model_map_error,
+    run_calibration_drive,
+)
 from dbw_bridge.sim.vehicle_model import VehicleParams
-from paths import REFERENCE_CONFIG
 
 SPEED_ID, THROTTLE_ID, BRAKE_ID = "100", "200", "201"
 

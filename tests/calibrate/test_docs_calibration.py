@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from paths import REPO
+
 from dbw_bridge.calibrate.conf import parameter_table_markdown
 from dbw_bridge.docgen import current_block
-from paths import REPO
 
 
 def test_parameter_table_matches_the_dataclass():

@@ -62,7 +62,7 @@ def _steps(n: int, seed: int = 1) -> np.ndarray:
 @pytest.mark.parametrize("delay", [0.0, 0.12, 0.3, 0.57])
 def test_estimate_delay_recovers_a_known_delay(delay):
     command = _steps(6000)
-    lag = int(round(delay / DT))
+    lag = round(delay / DT)
     accel = np.concatenate((np.full(lag, command[0]), command[: len(command) - lag])) * 0.04
     rng = np.random.default_rng(2)
     accel = lowpass_zero_phase(accel + rng.normal(0, 0.1, len(accel)), DT, 2.0)
@@ -84,7 +84,7 @@ def test_steady_mask_drops_steps_settling_jerk_and_standstill():
     accel = np.where(np.arange(n) < 500, 0.3, 0.9)
     speed = np.full(n, 10.0)
     mask = steady_mask(command, lowpass_zero_phase(accel, DT, 1.5), speed, DT, conf)
-    guard = int(math.ceil(0.6 / (1.5 * DT)))
+    guard = math.ceil(0.6 / (1.5 * DT))
     assert mask[100:500 - guard].all()
     assert not mask[500 - guard:500 + 100 + guard].any()  # before (filter smear), step, settling
     assert mask[500 + 100 + guard + 60:n - guard].all()
@@ -184,7 +184,7 @@ def _synthetic(speeds: tuple[float, ...], commands: tuple[float, ...], hold_s: f
     n_hold = int(hold_s / DT)
     speed = np.repeat([v for v in speeds for _ in commands], n_hold).astype(float)
     command = np.repeat([c for _ in speeds for c in commands], n_hold).astype(float)
-    lag = int(round(delay_s / DT))
+    lag = round(delay_s / DT)
     delayed = np.concatenate((np.full(lag, command[0]), command[: len(command) - lag]))
     accel = _true_accel(speed, delayed) + rng.normal(0, noise, len(speed))
     t = np.arange(len(speed)) * DT
