@@ -210,7 +210,8 @@ def cycle_columns(config: BridgeConfig) -> tuple[str, ...]:
     ``time`` (6 decimals), ``state``, ``faults`` (DBW_STATUS.FAULT_FLAGS as an
     int) and ``fault_names`` (``|``-separated); ``in_<role>``: the last decoded
     value of every configured role in SI units, fresh or not (empty before
-    its first frame; flags 0/1, enums as the bridge's names); ``speed`` .. ``target_accel``: what the cycle used (fresh and
+    its first frame; flags 0/1, enums as the bridge's names); ``speed`` ..
+    ``target_accel``: what the cycle used (fresh and
     plausible, else the bridge's default); ``cmd_*``: the pedal command after
     the envelope; ``dbg_*``: the controller's LonDebug (empty when it did not run).
     Numbers have 9 significant digits (``%.9g``), flags are 0/1.
@@ -602,9 +603,9 @@ class _ReplayLoop(_Loop):
         return row
 
     def _flush(self) -> None:
-        self._signals.writelines(self._rows)
+        self._signals.write("".join(self._rows))
         self._rows.clear()
-        self._commands.writelines(self._lines)
+        self._commands.write("".join(self._lines))
         self._lines.clear()
         self._drain()
 
@@ -708,11 +709,14 @@ class _DecodeLoop(_Loop):
         rejected_from = int(E2EStatus.NOT_PROTECTED)
         # decoding and formatting are pure functions of the payload, and real buses
         # repeat payloads a lot (static signals, counters that wrap): memoise the
-        # text per payload (bounded; the E2E check always runs, counters need it)
-        caches: dict[int, dict[tuple[bytes, int], str]] = {cid: {} for cid in specs}
+        # text per accepted payload (the E2E check always runs: counters need it).
+        # Bounded; a message whose payloads mostly differ stops being memoised.
+        caches: dict[int, dict[bytes, str] | None] = {cid: {} for cid in specs}
+        since_clear: dict[int, int] = {cid: 0 for cid in specs}
+        rejected_text = {cid: [spec.rejected_fmt % name for name in names] for cid, spec in specs.items()}
         rows: list[str] = []
         append = rows.append
-        write = self._signals.writelines
+        signals = self._signals
         mask = every - 1 if every > 0 and every & (every - 1) == 0 else None
         n = 0
         ts = math.nan
@@ -728,28 +732,37 @@ class _DecodeLoop(_Loop):
                     per_id[cid] = get_count(cid, 0) + 1
                 else:
                     status = spec.check(data) if len(data) == spec.length else _BAD_DLC
-                    spec.counts[status] += 1
-                    key = (data, status)
-                    cache = caches[cid]
-                    text = cache.get(key)
-                    if text is None:
-                        if len(cache) >= _CACHE_PAYLOADS:
-                            cache.clear()
-                        if status > rejected_from or not spec.converts:
-                            text = spec.rejected_fmt % names[status]
-                        else:
-                            decoded = spec.decode(data)
-                            text = spec.ok_fmt % ((names[status],) + tuple([c(decoded) for c in spec.converts]))
-                        cache[key] = text
+                    counts = spec.counts
+                    counts[status] += 1
+                    converts = spec.converts
+                    if status > rejected_from or not converts:
+                        text = rejected_text[cid][status]
+                    else:
+                        cache = caches[cid]
+                        text = None if cache is None else cache.get(data)
+                        if text is None:
+                            if len(converts) == 1:
+                                text = spec.ok_fmt % (names[status], converts[0](spec.decode(data)))
+                            else:
+                                decoded = spec.decode(data)
+                                text = spec.ok_fmt % ((names[status],) + tuple([c(decoded) for c in converts]))
+                            if cache is not None:
+                                if len(cache) >= _CACHE_PAYLOADS:
+                                    looked_up = sum(counts) - since_clear[cid]
+                                    since_clear[cid] += looked_up
+                                    cache.clear()
+                                    if looked_up < 2 * _CACHE_PAYLOADS:  # fewer than half were hits
+                                        caches[cid] = None
+                                cache[data] = text
                     append("%.6f,%s," % (ts, channel) + text)
                     if len(rows) >= _FLUSH_ROWS:
-                        write(rows)
+                        signals.write("".join(rows))
                         rows.clear()
                 if mask is not None and n & mask == 0 and progress is not None:
                     self.frames = n
                     progress(n, ts)
         finally:
-            write(rows)
+            signals.write("".join(rows))
             self.frames = n
             self.last_time = ts if n else None
             for spec in specs.values():
@@ -796,7 +809,8 @@ def _write_report(loop: _ReplayLoop, path: Path) -> Path | None:
         return None
     t0 = points[0][0]
     t = [p[0] - t0 for p in points]
-    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(11, 8), constrained_layout=True)
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(11, 10), constrained_layout=True,
+                             gridspec_kw={"height_ratios": [3, 3, 1.5, 2.5]})
     axes[0].plot(t, [p[1] for p in points], label="speed (measured)", lw=1)
     axes[0].plot(t, [p[2] for p in points], label="target speed", lw=1, ls="--")
     axes[0].set_ylabel("speed [m/s]")
@@ -805,14 +819,20 @@ def _write_report(loop: _ReplayLoop, path: Path) -> Path | None:
     axes[1].plot(t, [p[4] for p in points], label="brake", lw=1, color="tab:red")
     axes[1].set_ylabel("pedal command [%]")
     axes[1].legend(loc="upper right")
-    axes[2].step(t, [p[5] for p in points], where="post", label="state", lw=1)
+    axes[2].step(t, [p[5] for p in points], where="post", lw=1.2)
     axes[2].set_yticks(range(5), ["OFF", "READY", "ENGAGED", "SAFE_STOP", "FAULT"])
     axes[2].set_ylim(-0.5, 4.5)
-    twin = axes[2].twinx()
-    twin.step(t, [p[6] for p in points], where="post", color="tab:orange", lw=1, label="fault flags")
-    twin.set_ylabel("FAULT_FLAGS (int)", color="tab:orange")
-    axes[2].set_xlabel(f"log time - {t0:.6f} [s]")
     axes[2].set_ylabel("state")
+    flags = [f for f in Fault if f.name]
+    for row, flag in enumerate(flags):
+        on = [ti for ti, p in zip(t, points) if int(p[6]) & flag]
+        if on:
+            axes[3].plot(on, [row] * len(on), "|", ms=6, color="tab:orange")
+    axes[3].set_yticks(range(len(flags)), [f.name for f in flags], fontsize=7)
+    axes[3].set_ylim(-0.5, len(flags) - 0.5)
+    axes[3].set_ylabel("fault flags")
+    axes[3].grid(axis="y", lw=0.3)
+    axes[3].set_xlabel(f"log time - {t0:.6f} [s]")
     fig.suptitle("dbw-bridge replay")
     try:
         with atomic_write(path, mode="wb") as handle:

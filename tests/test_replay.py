@@ -14,7 +14,7 @@ import pytest
 
 from conftest import REFERENCE_CONFIG, REPO, RAV4_DIR
 
-from dbw_bridge.canlog import CandumpReader, Frame, format_candump_line, open_log
+from dbw_bridge.canlog import CandumpReader, Frame, open_log
 from dbw_bridge.cli import main
 from dbw_bridge.config import load_config
 from dbw_bridge.e2e import E2ESender, make_scheme
@@ -75,6 +75,18 @@ def test_same_inputs_give_byte_identical_outputs(config, ref_log, tmp_path):
     assert summary["frames"]["per_id"] == {"0x100": 800, "0x101": 400, "0x102": 800, "0x103": 400, "0x300": 400}
     header = _lines(tmp_path / "a" / "signals.csv")[0].rstrip("\n").split(",")
     assert tuple(header) == cycle_columns(config)
+
+
+def test_count_all_ids_counts_every_line_and_changes_nothing_else(config, ref_log, tmp_path):
+    fast = replay([ref_log], config, tmp_path / "fast")
+    every = replay([ref_log], config, tmp_path / "all", ReplayOptions(count_all_ids=True))
+    lines = _lines(ref_log)
+    assert every.summary["frames"]["replayed"] == len(lines)
+    assert sum(every.summary["frames"]["per_id"].values()) == len(lines)
+    assert every.summary["frames"]["per_id"]["0x100"] == fast.summary["frames"]["per_id"]["0x100"]
+    assert every.summary["bridge"]["unknown_id"] == len(lines) - fast.summary["frames"]["replayed"]
+    for name in ("commands.log", "signals.csv"):
+        assert _read(tmp_path / "fast", name) == _read(tmp_path / "all", name)
 
 
 def test_cycles_tick_at_the_period_in_log_time_before_the_frame(config, tmp_path):
@@ -367,4 +379,5 @@ def test_to_bus_cli_on_virtual(ref_log, tmp_path, monkeypatch):
         while (msg := rx.recv(timeout=0.05)) is not None:
             got.append(msg.arbitration_id)
     assert code == 0
-    assert set(got) == {0x100, 0x102} and len(got) == sum(1 for line in _lines(short) if " 100#" in line or " 102#" in line)
+    expected = sum(1 for line in _lines(short) if " 100#" in line or " 102#" in line)
+    assert set(got) == {0x100, 0x102} and len(got) == expected

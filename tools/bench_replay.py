@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import tempfile
@@ -103,12 +102,11 @@ def _best(fn: Callable[[], object], repeat: int) -> float:
 
 
 def _rss_of_run(log: Path, out: Path) -> float:
-    """Peak RSS [MiB] of a fresh process doing the full replay of ``log``."""
+    """Peak RSS [MiB] (VmHWM, which exec resets, unlike ru_maxrss) of a fresh process replaying ``log``."""
     code = (
-        "import resource, sys; from dbw_bridge.config import load_config; "
-        "from dbw_bridge.replay import replay; "
+        "from dbw_bridge.config import load_config; from dbw_bridge.replay import replay; "
         f"replay([{str(log)!r}], load_config({str(CONFIG)!r}), {str(out)!r}); "
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+        "print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1])"
     )
     result = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     return int(result.stdout.split()[-1]) / 1024
@@ -152,12 +150,15 @@ def main(argv: list[str] | None = None) -> int:
         full = _best(lambda: replay([log], config, tmp / "full"), args.repeat)
         full_cpu = _best.last_cpu  # type: ignore[attr-defined]
         summary = json.loads((tmp / "full" / "summary.json").read_text())
+        used = {m.frame_id for m in config.messages.values()}
+        read = _best(lambda: sum(1 for _ in CandumpReader(log).iter_raw(ids=used)), args.repeat)
+        # the core alone on (at most) the first 10 minutes, frames read beforehand; best of --repeat
         with CandumpReader(log) as reader:
-            frames = list(reader.iter_raw(ids={m.frame_id for m in config.messages.values()}))
-        read = _best(lambda: sum(1 for _ in CandumpReader(log).iter_raw(
-            ids={m.frame_id for m in config.messages.values()})), args.repeat)
-        in_raw, in_step, cycles = core_only(frames, config.cycle_time)
-        core = in_raw + in_step
+            frames = [f for f in reader.iter_raw(ids=used) if f[0] < info.start + 600.0]
+        core_lines = lines * min(info.seconds, 600.0) / info.seconds  # log lines those frames stand for
+        runs = [core_only(frames, config.cycle_time) for _ in range(args.repeat)]
+        in_raw, in_step, cycles = min(runs, key=lambda r: r[0] + r[1])
+        core = (in_raw + in_step) * lines / core_lines  # scaled to the whole log
         figures.update({
             "full_ours": lines / full,
             "full_ours_cpu": lines / full_cpu,
@@ -175,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{lines / full / GOAL_FULL_RATE:.2f} x the goal of {GOAL_FULL_RATE:,.0f} frames/s "
               f"({lines / full_cpu / GOAL_FULL_RATE:.2f} x in cpu time)")
         print(f"  read  iter_raw(ids=...) only      {lines / read:>12,.0f} frames/s wall")
-        print(f"  core  Bridge.on_raw + step only   {lines / core:>12,.0f} frames/s cpu  ({core:.2f} s)")
+        print(f"  core  Bridge.on_raw + step only   {lines / core:>12,.0f} frames/s cpu  "
+              f"(first {min(info.seconds, 600.0):.0f} s of the log)")
         print(f"        on_raw {in_raw / len(frames) * 1e6:.2f} us/frame x {len(frames):,} frames, "
               f"step {in_step / cycles * 1e6:.2f} us/cycle x {cycles:,} cycles")
         print(f"        the core's share of ours (cpu): {core / full_cpu:.0%}")
