@@ -125,4 +125,4 @@ def test_shipped_reference_table_is_valid_and_covers_40_mps() -> None:
         low, high = table.accel_range(speed)
         assert low <= -6.0 + 1e-9 and high >= 1.0
         assert table.lookup(speed, low) == pytest.approx(-100.0)
-        assert -0.6 < table.coast_acceleration(speed) < 0.0
+        assert -0.6 < table.coast_acceleration(speed) < 0.25  # idle creep: positive at a crawl
