@@ -299,6 +299,8 @@ class Bridge:
                 if not plausible[role]:
                     faults |= _IMPLAUSIBLE
         gear_name = usable.get("gear", "invalid")
+        speed = usable.get("speed")
+        moving = speed is None or speed > safety.standstill_speed  # unknown speed counts as moving
         if fresh.get("gear") and gear_name == "invalid":
             faults |= _IMPLAUSIBLE
         if fresh.get("speed_valid") and not value["speed_valid"]:
@@ -309,7 +311,7 @@ class Bridge:
             direction = value["direction"]
             if direction == "invalid":
                 faults |= _IMPLAUSIBLE
-            elif safety.direction_check and (
+            elif safety.direction_check and moving and (
                 (direction == "forward" and gear_name == "reverse")
                 or (direction == "reverse" and gear_name == "drive")
             ):
@@ -333,7 +335,7 @@ class Bridge:
         direction_name = usable.get("target_direction", "forward")
         if target_fresh and fresh.get("gear"):
             wanted = "reverse" if direction_name == "reverse" else "drive"
-            if gear_name != wanted:
+            if gear_name != wanted and (moving or self.state != DbwState.ENGAGED):
                 faults |= _GEAR_MISMATCH
         if now - self._bus_error_at < BUS_ERROR_HOLD or self._bus_failed:
             faults |= _CAN_BUS

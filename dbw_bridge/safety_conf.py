@@ -27,6 +27,14 @@ class SafetyConf:
         15.0, "[m/s^2]", "speed change between two reports faster than this is implausible", minimum=0.1
     )
     direction_check: bool = param(True, "[-]", "a reported DIRECTION against the gear is implausible")
+    standstill_speed: float = param(
+        0.5,
+        "[m/s]",
+        "at or below it, DIRECTION against the gear (a rollback as the brake releases) is tolerated, and so is, "
+        "while ENGAGED, a gear that does not match the target direction (the controller holds the brake until "
+        "the driver shifts)",
+        minimum=0.0,
+    )
     # end-to-end
     e2e_error_limit: int = param(
         3, "[frames]", "consecutive rejected frames of one required input message before SAFE_STOP", minimum=1

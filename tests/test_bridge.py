@@ -440,3 +440,47 @@ def test_inputs_never_seen_are_not_timeout_events(config):
     h.silenced = {"IMU_RPT"}
     h.run(0.1)
     assert set(h.bridge.stats.timeouts) == {"pitch", "imu_valid"}
+
+
+def standstill_engaged(config, controller=None) -> Harness:
+    h = make(config, controller)
+    h.run(0.2)
+    h.inputs.ENGAGE_REQUEST = 1
+    h.run(0.1)
+    assert bridge_state(h) == ENGAGED
+    return h
+
+
+def test_rollback_at_a_crawl_is_tolerated_but_not_at_speed(config):
+    h = standstill_engaged(config)
+    h.inputs.DIRECTION = 2  # rolling back in DRIVE as the brake releases on a hill
+    for k in range(1, 31):  # up to 0.3 m/s backwards at 1 m/s^2
+        h.inputs.VEH_SPEED = 0.01 * k * 3.6
+        h.run(0.01)
+    assert bridge_state(h) == ENGAGED
+    for k in range(31, 61):  # on to 0.6 m/s: beyond standstill_speed, a real rollback
+        h.inputs.VEH_SPEED = 0.01 * k * 3.6
+        h.run(0.01)
+    assert bridge_state(h) == SAFE_STOP
+    assert h.bridge.last_cycle.faults & Fault.IMPLAUSIBLE
+
+
+def test_direction_change_at_standstill_waits_for_the_driver_to_shift(config):
+    h = standstill_engaged(config, FixedController(throttle=0.0, brake=20.0))
+    h.inputs.TARGET_DIRECTION = 1  # planner wants reverse, car still in DRIVE, stopped
+    h.run(0.5)
+    assert bridge_state(h) == ENGAGED
+    assert not h.bridge.last_cycle.faults & Fault.GEAR_MISMATCH
+    h.inputs.GEAR_STATE = 2  # through NEUTRAL
+    h.run(0.1)
+    h.inputs.GEAR_STATE = 1  # REVERSE
+    h.run(0.1)
+    assert bridge_state(h) == ENGAGED
+
+
+def test_gear_mismatch_blocks_ready_even_at_standstill(config):
+    h = make(config)
+    h.inputs.TARGET_DIRECTION = 1
+    h.run(0.3)
+    assert bridge_state(h) == OFF
+    assert h.bridge.last_cycle.faults & Fault.GEAR_MISMATCH
