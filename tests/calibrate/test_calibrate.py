@@ -56,6 +56,11 @@ def config():
     return load_config(REFERENCE_CONFIG)
 
 
+@pytest.fixture(scope="module")
+def fitted(drive_log, config):
+    return calibrate([drive_log], config)
+
+
 def _config_copy(tmp_path: Path, edit) -> Path:
     document = yaml.safe_load(REFERENCE_CONFIG.read_text())
     document["dbc"] = str((REFERENCE_CONFIG.parent / document["dbc"]).resolve())
@@ -84,8 +89,8 @@ def _filtered_log(source: Path, target: Path, drop_ids: tuple[str, ...] = (), un
 # --- the check ----------------------------------------------------------------
 
 
-def test_fitted_table_matches_the_model_within_5_percent(drive_log, config):
-    result = calibrate([drive_log], config)
+def test_fitted_table_matches_the_model_within_5_percent(fitted):
+    result = fitted
     error = map_error(result)
     assert error.cells >= 30
     assert error.rms_pct < 5.0, error
@@ -218,3 +223,52 @@ def test_calibrate_library_error_type(drive_log, tmp_path, config):
     log = _filtered_log(drive_log, tmp_path / "no_cmd.log", drop_ids=(THROTTLE_ID, BRAKE_ID), until=30.0)
     with pytest.raises(CalibrationDataError):
         calibrate([log], config, CalibrationConf())
+
+
+# --- other sources ------------------------------------------------------------
+
+
+def test_a_human_drive_from_the_pedal_reports(tmp_path, config):
+    """No command frames: the driver's pedals (DRIVER_RPT) are the commands (``--command-source auto``)."""
+    from dbw_bridge.canlog import CandumpWriter, Frame
+    from dbw_bridge.sim.network import SimNetwork
+    from dbw_bridge.sim.vehicle import DriverEvent, SimVehicle
+
+    steps = [(40, 0), (0, 0), (0, 20), (20, 0), (0, 40), (60, 0), (10, 0), (0, 60), (30, 0), (0, 10),
+             (40, 0), (0, 30), (20, 0), (0, 0), (60, 0), (0, 40)]
+    events, t = [], 0.0
+    for throttle, brake in steps:
+        hold = 6.0 if throttle else 3.0
+        events.append(DriverEvent(t, t + hold, throttle_pct=throttle, brake_pct=brake))
+        t += hold
+    vehicle = SimVehicle(driver_events=events, seed=5, speed_noise_mps=0.05, accel_noise_mps2=0.15,
+                         pitch_noise_deg=0.2)
+    log = tmp_path / "human.log"
+    with CandumpWriter(log) as writer:
+        SimNetwork({"vehicle": vehicle}, taps=[lambda s, m, now: writer.write(Frame.from_message(m))]).run(t)
+    conf = CalibrationConf(speed_bin_edges_mps=(0.0, 5.0, 10.0, 15.0, 20.0, 25.0), min_samples_per_cell=20)
+    result = calibrate([log], config, conf)
+    assert result.command_source == "pedals"
+    assert len(result.table.speeds) >= 2
+    assert map_error(result).rms_pct < 5.0
+
+
+def test_several_logs_and_another_format(drive_log, fitted, tmp_path, config):
+    """The drive split in two logs, the second as Vector ASC: one table from both."""
+    import can
+
+    lines = drive_log.read_text().splitlines()
+    cut = len(lines) // 2
+    first = tmp_path / "first.log"
+    first.write_text("\n".join(lines[:cut]) + "\n")
+    second = tmp_path / "second.asc"
+    from dbw_bridge.canlog import open_log
+
+    half = tmp_path / "second.log"
+    half.write_text("\n".join(lines[cut:]) + "\n")
+    with can.ASCWriter(second) as writer, open_log(half) as reader:
+        for frame in reader:
+            writer.on_message_received(frame.to_message())
+    result = calibrate([first, second], config)
+    assert abs(int(result.covered.sum()) - int(fitted.covered.sum())) <= 4
+    assert map_error(result).rms_pct < 5.0
