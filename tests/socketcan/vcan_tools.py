@@ -1,0 +1,355 @@
+"""Pure helpers of the daemon-on-vcan tests: candump parsing, the spec's E2E
+check, decoding with cantools, and the timing figures.
+
+Independent of the project's codec and E2E code on purpose: the CRC is
+written here from the spec (../shared/spec/reference-vehicle-can.md), frames
+are decoded with cantools. ``test_vcan_tools.py`` checks these helpers on the
+host (no vcan needed); ``test_daemon_vcan.py`` uses them inside the VM.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+import math
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+CAN_EFF_FLAG = 0x80000000
+CAN_ERR_FLAG = 0x20000000
+
+#: Frame ids of the reference vehicle (the spec).
+VEHICLE_IDS = (0x100, 0x101, 0x102, 0x103)
+PLANNER_IDS = (0x300,)
+BRIDGE_IDS = (0x200, 0x201, 0x202)
+SPEC_IDS = VEHICLE_IDS + PLANNER_IDS + BRIDGE_IDS
+THROTTLE_CMD, BRAKE_CMD, DBW_STATUS = BRIDGE_IDS
+VEHICLE_SPEED_RPT, GEAR_RPT, IMU_RPT, DRIVER_RPT = VEHICLE_IDS
+LON_TARGET = 0x300
+
+STATES = {0: "OFF", 1: "READY", 2: "ENGAGED", 3: "SAFE_STOP", 4: "FAULT"}
+FAULT_CAN_BUS = 1 << 8
+FAULT_DRIVER_OVERRIDE = 1 << 6
+
+
+# --------------------------------------------------------------------- E2E (from the spec)
+
+def _crc8_bitwise(data: Iterable[int]) -> int:
+    """CRC-8/SAE-J1850 bit by bit: poly 0x1D, init 0xFF, no reflection, xorout 0xFF."""
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def _table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC_TABLE = _table()
+
+
+def crc8_j1850(data: Iterable[int]) -> int:
+    """CRC-8/SAE-J1850 (table driven; the same as :func:`_crc8_bitwise`)."""
+    crc = 0xFF
+    table = _CRC_TABLE
+    for byte in data:
+        crc = table[crc ^ byte]
+    return crc ^ 0xFF
+
+
+def spec_checksum(frame_id: int, payload: bytes) -> int:
+    """The CHECKSUM byte of a reference frame: CRC over id (2 bytes LE) + bytes 0..6."""
+    return crc8_j1850(bytes([frame_id & 0xFF, (frame_id >> 8) & 0xFF]) + bytes(payload[:7]))
+
+
+def protect(frame_id: int, payload7: bytes, counter: int) -> bytes:
+    """An 8-byte reference frame: bytes 0..5 from ``payload7``, COUNTER in byte 6's low nibble, CRC."""
+    body = bytearray(payload7[:7].ljust(7, b"\0"))
+    body[6] = (body[6] & 0xF0) | (counter & 0x0F)
+    return bytes(body) + bytes([spec_checksum(frame_id, bytes(body))])
+
+
+# --------------------------------------------------------------------- candump -L
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    t: float  # kernel timestamp [s] (wall clock)
+    channel: str
+    can_id: int  # without flags
+    data: bytes
+    extended: bool = False
+    error: bool = False
+    remote: bool = False
+    fd: bool = False
+
+    @property
+    def counter(self) -> int:
+        return self.data[6] & 0x0F
+
+    def text(self) -> str:
+        """The frame in cansend syntax (as candump -L prints it, classic frames)."""
+        if self.error:
+            ident = f"{self.can_id | CAN_ERR_FLAG:08X}"
+        elif self.extended:
+            ident = f"{self.can_id:08X}"
+        else:
+            ident = f"{self.can_id:03X}"
+        return f"{ident}#{self.data.hex().upper()}"
+
+
+_LINE = re.compile(r"^\((\d+\.\d+)\) (\S+) ([0-9A-Fa-f]+)(##|#)(R\d*|[0-9A-Fa-f]*)\s*$")
+
+
+def parse_candump_line(line: str) -> Frame | None:
+    """One ``candump -L`` line; None for anything else (partial lines, messages)."""
+    m = _LINE.match(line.strip())
+    if m is None:
+        return None
+    stamp, channel, ident, sep, rest = m.groups()
+    raw = int(ident, 16)
+    fd = sep == "##"
+    remote = rest.startswith("R")
+    if fd:
+        rest = rest[1:]  # the flags nibble
+    if not remote and len(rest) % 2:
+        return None  # a line cut in the middle
+    error = len(ident) == 8 and bool(raw & CAN_ERR_FLAG)
+    extended = len(ident) == 8 and not error
+    can_id = raw & (0x1FFFFFFF if len(ident) == 8 else 0x7FF)
+    data = b"" if remote else bytes.fromhex(rest)
+    return Frame(float(stamp), channel, can_id, data, extended, error, remote, fd)
+
+
+def parse_candump(text: str) -> list[Frame]:
+    """Every complete frame line of a ``candump -L`` output (the last line only if it ends in a newline)."""
+    lines = text.split("\n")
+    if lines and lines[-1] != "":
+        lines = lines[:-1]  # still being written
+    frames = []
+    for line in lines:
+        frame = parse_candump_line(line)
+        if frame is not None:
+            frames.append(frame)
+    return frames
+
+
+def read_candump(path: Path) -> list[Frame]:
+    return parse_candump(Path(path).read_text(errors="replace"))
+
+
+class Recording:
+    """A growing ``candump -L`` file, parsed incrementally (``update()`` reads what was added)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.frames: list[Frame] = []
+        self._offset = 0
+        self._partial = ""
+
+    def update(self) -> list[Frame]:
+        """Parse the lines written since the last call; returns the new frames."""
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self._offset)
+                chunk = f.read()
+        except FileNotFoundError:
+            return []
+        self._offset += len(chunk)
+        text = self._partial + chunk.decode(errors="replace")
+        lines = text.split("\n")
+        self._partial = lines.pop()
+        new = [frame for frame in map(parse_candump_line, lines) if frame is not None]
+        self.frames.extend(new)
+        return new
+
+    def since(self, t: float) -> list[Frame]:
+        """The frames with a timestamp at or after ``t`` (after an update)."""
+        self.update()
+        times = [f.t for f in self.frames]
+        return self.frames[bisect.bisect_left(times, t):]
+
+
+# --------------------------------------------------------------------- checks
+
+def std(frames: Iterable[Frame], can_id: int) -> list[Frame]:
+    """The classic standard data frames of ``can_id``."""
+    return [f for f in frames if f.can_id == can_id and not (f.extended or f.error or f.remote or f.fd)]
+
+
+def e2e_problems(frames: Sequence[Frame], can_id: int, allow_gaps: Sequence[tuple[float, float]] = ()) -> list[str]:
+    """Every spec violation in one id's stream: DLC != 8, bad CHECKSUM, COUNTER not advancing by 1.
+
+    A counter step of more than 1 is allowed only across a window in ``allow_gaps``
+    (frames the sender produced while the link was down are never on the bus).
+    """
+    problems = []
+    prev: Frame | None = None
+    for f in std(frames, can_id):
+        if len(f.data) != 8:
+            problems.append(f"{f.t:.6f} {f.text()}: DLC {len(f.data)}")
+            prev = None
+            continue
+        if f.data[7] != spec_checksum(can_id, f.data):
+            problems.append(f"{f.t:.6f} {f.text()}: CHECKSUM {f.data[7]:02X}, "
+                            f"expected {spec_checksum(can_id, f.data):02X}")
+        if prev is not None:
+            delta = (f.counter - prev.counter) % 16
+            gap = any(prev.t <= b and f.t >= a for a, b in allow_gaps)
+            if delta != 1 and not (gap and delta != 0):
+                problems.append(f"{f.t:.6f} {f.text()}: COUNTER {prev.counter} -> {f.counter}")
+        prev = f
+    return problems
+
+
+def load_dbc(path: Path):
+    import cantools
+
+    return cantools.database.load_file(str(path))
+
+
+def decode(db, frames: Iterable[Frame], can_id: int) -> list[tuple[float, dict]]:
+    """``(t, signals)`` of one id's frames, decoded by cantools (raw enum numbers)."""
+    message = db.get_message_by_frame_id(can_id)
+    return [(f.t, message.decode(f.data, decode_choices=False)) for f in std(frames, can_id)]
+
+
+def state_at(statuses: Sequence[tuple[float, dict]], t: float,
+             window: float = 0.025) -> tuple[str | None, str | None]:
+    """DBW_STATE names of the last DBW_STATUS at or before ``t`` and of the first after it
+    (None when there is none, or the next one is more than ``window`` later)."""
+    i = bisect.bisect_right([s[0] for s in statuses], t) if not isinstance(statuses, _Timeline) else \
+        bisect.bisect_right(statuses.times, t)
+    before = STATES.get(int(statuses[i - 1][1]["DBW_STATE"])) if i > 0 else None
+    after = None
+    if i < len(statuses) and statuses[i][0] - t <= window:
+        after = STATES.get(int(statuses[i][1]["DBW_STATE"]))
+    return before, after
+
+
+class _Timeline(list):
+    """Decoded ``(t, signals)`` with a cached list of the times (for bisect)."""
+
+    def __init__(self, items: Iterable[tuple[float, dict]]) -> None:
+        super().__init__(items)
+        self.times = [t for t, _ in self]
+
+
+def unsafe_throttle(db, frames: Sequence[Frame]) -> list[str]:
+    """THROTTLE_CMD frames with ENABLE = 1 and throttle > 0 outside ENGAGED.
+
+    DBW_STATUS goes out every other cycle, after the cycle's command frames, so
+    a throttle frame's own state is bounded by the status frames around it: it
+    is outside ENGAGED when neither the previous nor the next DBW_STATUS
+    (within 25 ms) says ENGAGED.
+    """
+    statuses = _Timeline(decode(db, frames, DBW_STATUS))
+    bad = []
+    for t, sig in decode(db, frames, THROTTLE_CMD):
+        if sig["THROTTLE_ENABLE"] == 1 and sig["THROTTLE_PEDAL_CMD"] > 0:
+            before, after = state_at(statuses, t)
+            if "ENGAGED" not in (before, after):
+                bad.append(f"{t:.6f} throttle {sig['THROTTLE_PEDAL_CMD']:.2f} % ENABLE 1 in {before}/{after}")
+    return bad
+
+
+# --------------------------------------------------------------------- timing
+
+def percentile(values: Sequence[float], q: float) -> float:
+    """Linear-interpolated percentile (q in 0..1); NaN for no values."""
+    if not values:
+        return math.nan
+    s = sorted(values)
+    pos = q * (len(s) - 1)
+    lo = math.floor(pos)
+    hi = min(lo + 1, len(s) - 1)
+    return s[lo] + (s[hi] - s[lo]) * (pos - lo)
+
+
+def summary(values: Sequence[float]) -> dict[str, float]:
+    """n, p50, p99, max (and min) of values in seconds, reported in ms."""
+    return {
+        "n": len(values),
+        "min_ms": min(values) * 1e3 if values else math.nan,
+        "p50_ms": percentile(values, 0.5) * 1e3,
+        "p99_ms": percentile(values, 0.99) * 1e3,
+        "max_ms": max(values) * 1e3 if values else math.nan,
+    }
+
+
+def periods(frames: Sequence[Frame], can_id: int, t0: float = -math.inf, t1: float = math.inf) -> list[float]:
+    """Intervals between consecutive frames of ``can_id`` within [t0, t1] [s]."""
+    ts = [f.t for f in std(frames, can_id) if t0 <= f.t <= t1]
+    return [b - a for a, b in zip(ts, ts[1:])]
+
+
+def input_age(frames: Sequence[Frame], input_id: int, output_id: int,
+              t0: float = -math.inf, t1: float = math.inf) -> list[float]:
+    """For each ``output_id`` frame in [t0, t1]: the time since the last ``input_id`` frame [s].
+
+    The freshest input the cycle that sent the command could have used; with
+    the daemon's and the vehicle's 10 ms clocks running free it spreads over
+    one period plus the cycle's latency.
+    """
+    ages = []
+    last = None
+    for f in frames:
+        if f.error or f.extended or f.remote or f.fd:
+            continue
+        if f.can_id == input_id:
+            last = f.t
+        elif f.can_id == output_id and last is not None and t0 <= f.t <= t1:
+            ages.append(f.t - last)
+    return ages
+
+
+def reaction(frames: Sequence[Frame], cause, effect, after: float = -math.inf,
+             within: float = 1.0) -> tuple[float, float] | None:
+    """``(t_cause, latency)``: the first frame after ``after`` matching ``cause(frame)`` and
+    the first later frame matching ``effect(frame)`` (within ``within`` s); None when not found."""
+    start = None
+    for f in frames:
+        if f.t < after:
+            continue
+        if start is None:
+            if cause(f):
+                start = f.t
+        elif f.t - start > within:
+            return None
+        elif effect(f):
+            return start, f.t - start
+    return None
+
+
+# --------------------------------------------------------------------- daemon logs
+
+def json_records(path: Path) -> list[dict]:
+    """The JSON log records of ``dbw-bridge run --log-format json`` (other lines skipped)."""
+    records = []
+    try:
+        text = Path(path).read_text(errors="replace")
+    except FileNotFoundError:
+        return records
+    for line in text.splitlines():
+        line = line.strip()
+        if line.startswith("{") and line.endswith("}"):
+            try:
+                records.append(json.loads(line))
+            except ValueError:
+                continue
+    return records
+
+
+def stats_records(path: Path) -> list[dict]:
+    """The statistics records (those carrying ``daemon`` and ``bridge`` counters), oldest first."""
+    return [r for r in json_records(path) if isinstance(r.get("daemon"), dict) and isinstance(r.get("bridge"), dict)]
