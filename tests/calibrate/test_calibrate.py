@@ -283,3 +283,31 @@ def test_several_logs_and_another_format(drive_log, fitted, tmp_path, config):
     result = calibrate([first, second], config)
     assert abs(int(result.covered.sum()) - int(fitted.covered.sum())) <= 4
     assert map_error(result).rms_pct < 5.0
+
+
+def test_bench_with_the_fitted_table_meets_the_same_goals(fitted, tmp_path):
+    """Nominal urban: the fitted table passes and fails exactly the checks the model's own table does."""
+    bench = pytest.importorskip("dbw_bridge.sim.bench")
+    from dbw_bridge.calibrate import write_table
+    from dbw_bridge.fileio import atomic_write
+    from dbw_bridge.sim.calibration_gen import generate_table, table_csv
+    from dbw_bridge.sim.scenario import builtin_scenario_path, load_scenario
+
+    scenario = load_scenario(builtin_scenario_path("urban"))
+    fitted_csv = tmp_path / "fitted.csv"
+    write_table(fitted.points, fitted_csv)
+    model_csv = tmp_path / "model.csv"
+    with atomic_write(model_csv) as handle:
+        handle.write(table_csv(generate_table()))
+    runs = {}
+    for label, table in (("fitted", fitted_csv), ("model", model_csv)):
+        folder = tmp_path / label
+        folder.mkdir()
+        config = _config_copy(folder, lambda d, t=table: d.__setitem__("calibration", str(t)))
+        runs[label] = bench.run_bench(dataclasses.replace(scenario, config=config), None,
+                                      write_bus_log=False, write_report=False)
+    fitted_checks = {c.name: c for c in runs["fitted"].checks}
+    for check in runs["model"].checks:
+        assert fitted_checks[check.name].passed == check.passed, (check, fitted_checks[check.name])
+    rmse = {label: run.metrics["speed_rmse_kmh"] for label, run in runs.items()}
+    assert rmse["fitted"] <= 1.1 * rmse["model"], rmse
