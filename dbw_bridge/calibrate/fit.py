@@ -287,7 +287,7 @@ class FitResult:
     samples: int  #: all samples on the grid
     driven: int  #: samples with a known command
     steady: int  #: samples kept after transient rejection
-    residual_rms: float  #: RMS of (sample accel - its cell's fitted accel) over steady samples in covered cells [m/s^2]
+    residual_rms: float  #: RMS of (sample accel - its row's fit at its command) over steady samples in covered cells [m/s^2]
     filled: np.ndarray | None = None  #: bool per cell: no data, value filled from the neighbouring speeds
     dropped_rows: list[str] = field(default_factory=list)  #: speed bins with data but fewer than two covered cells
 
@@ -461,12 +461,16 @@ def fit_table(data: Extracted, conf: CalibrationConf | None = None, source: str 
             "drive the calibration at several speeds")
     table = CalibrationTable.from_points(points, source=source)
 
-    # residuals: every steady sample in a covered cell against its cell's fitted value
+    # residuals: every steady sample in a covered cell against its row's fit at the sample's command
     si = np.searchsorted(cells.speed_edges, speed, side="right") - 1
     ci = np.searchsorted(np.asarray(conf.command_edges[1:-1]), command, side="right")
     inside = (si >= 0) & (si < len(centres))
+    inside[inside] = covered[si[inside], ci[inside]]
     ref = np.full(len(speed), np.nan)
-    ref[inside] = np.where(covered, fitted, np.nan)[si[inside], ci[inside]]
+    for i in np.unique(si[inside]):
+        cols = np.flatnonzero(np.isfinite(fitted[i]))
+        rows = inside & (si == i)
+        ref[rows] = np.interp(command[rows], cells.commands[cols], fitted[i, cols])
     good = np.isfinite(ref)
     residual_rms = float(np.sqrt(np.mean((accel[good] - ref[good]) ** 2))) if good.any() else math.nan
 

@@ -116,7 +116,7 @@ def summary(result: FitResult) -> list[str]:
          f"({100.0 * result.steady / max(result.driven, 1):.0f} % of driven)"),
         f"acceleration from {accel}, commands from {commands}",
         f"pedal-to-acceleration delay: {delay}",
-        f"residual RMS (steady samples against their cell's fit): {result.residual_rms:.3f} m/s^2",
+        f"residual RMS (steady samples against their row's fit): {result.residual_rms:.3f} m/s^2",
     ]
 
 
