@@ -89,6 +89,9 @@ def gap_warnings(result: FitResult, control: LonControllerConf | None = None) ->
         zero = list(commands).index(0.0) if 0.0 in commands else None
         if zero is not None and not math.isfinite(result.fitted_accel[i, zero]):
             warnings.append(f"{label}: no coasting data (0 %): the pedal switch point is interpolated")
+        if fitted[-1] <= 0.0:
+            warnings.append(f"{label}: the table holds no positive acceleration ({fitted[-1]:.2f} m/s^2 at "
+                            f"{commands[cols[-1]]:g} %): the controller cannot speed the car up here")
         low_cmd, high_cmd = commands[cols[0]], commands[cols[-1]]
         if low_cmd > commands[0] and fitted[0] > control.min_acc:
             warnings.append(f"{label}: the lowest command in the table is {low_cmd:g} % ({fitted[0]:.2f} m/s^2); "

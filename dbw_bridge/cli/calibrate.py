@@ -59,6 +59,8 @@ def _run(args: argparse.Namespace) -> int:
         if not Path(path).is_file():
             raise CalibrationDataError(f"{path}: no such log file")
     out = Path(args.out)
+    if out.is_dir():
+        raise ConfigError(f"--out: {str(out)!r} is a directory; give the table's file name")
     if not out.parent.is_dir():
         raise ConfigError(f"--out: directory {str(out.parent)!r} does not exist")
     result = calibrate(args.logs, config, conf, command_source=args.command_source,

@@ -265,3 +265,24 @@ def test_conf_from_yaml(tmp_path):
     path.write_text("calibration:\n  filter_cutoff_hz: 2\n")
     with pytest.raises(ConfigError, match="calibration: unknown top-level key"):
         CalibrationConf.from_yaml(path)
+
+
+def test_warnings_name_the_gaps_the_controller_will_hit():
+    from dbw_bridge.calibrate.report import coverage_grid, gap_warnings, missing_cells
+
+    conf = CalibrationConf(speed_bin_edges_mps=(0.0, 4.0, 8.0, 12.0, 16.0),
+                           command_bins_pct=(-60.0, -30.0, 0.0, 30.0, 60.0), fill_gaps=False)
+    data = _synthetic((2.0, 10.0), (-30.0, 0.0))  # no throttle, nothing at 6 or 14 m/s
+    result = fit_table(data, conf)
+    warnings = gap_warnings(result)
+    assert "4-8 m/s: no table row; the controller interpolates between the neighbouring rows" in warnings
+    assert any(w.startswith("the table ends at 10 m/s but control.vehicle_max_speed is 40 m/s") for w in warnings)
+    assert any(w.startswith("row 2 m/s: the table holds no positive acceleration") for w in warnings)
+    assert any(w.startswith("row 10 m/s: the lowest command in the table is -30 %") for w in warnings)
+    assert any(w.startswith("row 10 m/s: the highest command in the table is 0 %") for w in warnings)
+    assert "12-16 m/s: no data" in missing_cells(result)
+    assert "0-4 m/s: no data at -60, 30, 60 %" in missing_cells(result)
+    grid = coverage_grid(result).splitlines()
+    assert grid[0].split()[-5:] == ["-60", "-30", "0", "30", "60"]
+    row = grid[1].split()[1:]  # 0-4 m/s: 4 s holds, minus the settling and the filter's smear
+    assert row[0] == row[3] == row[4] == "." and all(150 < int(n) < 400 for n in row[1:3])
