@@ -1,6 +1,7 @@
 """``dbw-bridge sim calibrate-drive``: a calibration drive on the simulated vehicle, logged to ``DIR/bus.log``.
 
-The bridge side is :class:`~dbw_bridge.sim.calibration_drive.CalibrationDriver`:
+Also writes ``DIR/steps.csv`` (each step: ladder speed, command, start, end,
+whether the speed was reached). The bridge side is :class:`~dbw_bridge.sim.calibration_drive.CalibrationDriver`:
 throttle and brake steps at a ladder of speeds. The log is what
 ``dbw-bridge calibrate`` reads. ``add_calibrate_drive_subparser`` registers
 the parser under the ``sim`` command's subparsers.
@@ -9,11 +10,13 @@ the parser under the ``sim`` command's subparsers.
 from __future__ import annotations
 
 import argparse
+import csv
 import dataclasses
 import logging
 from pathlib import Path
 
 from dbw_bridge.errors import ConfigError
+from dbw_bridge.fileio import atomic_write
 from dbw_bridge.sim.calibration_drive import (
     FULL_PROGRAMME,
     QUICK_PROGRAMME,
@@ -64,9 +67,17 @@ def _run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result = run_calibration_drive(out / "bus.log", seed=args.seed, noise=not args.no_noise,
                                    programme=programme, grade=args.grade)
+    steps = out / "steps.csv"
+    with atomic_write(steps) as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(("ladder_speed_mps", "command_pct", "start_s", "end_s", "reached"))
+        for step in result.steps:
+            writer.writerow((f"{step.speed_mps:g}", f"{step.command_pct:g}", f"{step.start:.2f}", f"{step.end:.2f}",
+                             int(step.reached)))
     print(f"calibration drive: {len(result.steps)} steps ({result.skipped} skipped), "
           f"{result.duration_s:.0f} s simulated, {result.frames} frames")
     print(f"wrote {result.log_path}")
+    print(f"wrote {steps}")
     return 0 if result.finished and not result.skipped else 1
 
 

@@ -110,7 +110,7 @@ class DriveProgramme:
         return len(self.speeds_mps) * len(self.commands_pct)
 
 
-#: The drive behind docs/calibration.md: 10 ladder speeds, 18 steps each (about 45 simulated minutes).
+#: The drive behind docs/calibration.md: 10 ladder speeds, 19 steps each (about 47 simulated minutes).
 FULL_PROGRAMME = DriveProgramme(
     speeds_mps=(3.0, 7.0, 11.0, 15.0, 19.0, 22.0, 26.0, 30.0, 34.0, 38.0),
     commands_pct=_interleave((0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0, 80.0, 100.0),

@@ -169,6 +169,7 @@ def test_calibrate_drive_cli(tmp_path, capsys):
     assert drive_run(args) == 0
     assert "calibration drive: 2 steps (0 skipped)" in capsys.readouterr().out
     assert (tmp_path / "d" / "bus.log").stat().st_size > 0
+    assert (tmp_path / "d" / "steps.csv").read_text().splitlines()[1].startswith("8,10,")
 
 
 # --- bad input ----------------------------------------------------------------
