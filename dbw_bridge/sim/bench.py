@@ -68,6 +68,9 @@ STATE_NAMES = {s.value: s.name for s in DbwState}
 
 ProgressFn = Callable[[float, float], None]
 
+#: ScenarioPlanner's default TARGET_ACCEL lead [s].
+DEFAULT_ACCEL_LEAD_S = 0.25
+
 
 # --- the planner with an engagement schedule ------------------------------------------
 
@@ -87,11 +90,13 @@ class ScenarioPlanner(SimPlanner):
     would pick its preview point.
 
     :param engage_gaps: ``[(t0, t1), ...]`` [s] in which the request is low.
-    :param accel_lead_s: preview of TARGET_ACCEL [s] (0: the acceleration now).
+    :param accel_lead_s: preview of TARGET_ACCEL [s] (0: the acceleration now); the default
+        is about the reference vehicle's throttle dead time plus lag. Below 0.5 m/s of target
+        speed (launching, stopping) there is no lead: the bridge's own stop and launch logic decides.
     """
 
-    def __init__(self, *args: Any, engage_gaps: Sequence[Sequence[float]] = (), accel_lead_s: float = 0.0,
-                 **kwargs: Any) -> None:
+    def __init__(self, *args: Any, engage_gaps: Sequence[Sequence[float]] = (),
+                 accel_lead_s: float = DEFAULT_ACCEL_LEAD_S, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         if not accel_lead_s >= 0:
             raise ValueError(f"accel_lead_s must be >= 0, got {accel_lead_s!r}")
@@ -116,19 +121,22 @@ class ScenarioPlanner(SimPlanner):
 class _LeadProfile:
     """A profile whose :meth:`at` gives the acceleration ``lead`` seconds ahead (speed and stop: now)."""
 
-    def __init__(self, profile: SpeedProfile, lead: float) -> None:
+    def __init__(self, profile: SpeedProfile, lead: float, min_speed: float = 0.5) -> None:
         self._profile = profile
         self._lead = lead
+        self._min_speed = min_speed
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._profile, name)
 
     def at(self, t: float) -> tuple[float, float, float]:
-        speed, _, stop = self._profile.at(t)
+        speed, accel, stop = self._profile.at(t)
+        if speed < self._min_speed:  # launching or stopping: the bridge's own stop logic decides
+            return speed, accel, stop
         ahead = t + self._lead
-        _, accel, _ = self._profile.at(ahead)
-        if self._profile.direction(ahead) != self._profile.direction(t):
-            accel = 0.0
+        _, accel_ahead, _ = self._profile.at(ahead)
+        if self._profile.direction(ahead) == self._profile.direction(t):
+            accel = accel_ahead
         return speed, accel, stop
 
     def __repr__(self) -> str:

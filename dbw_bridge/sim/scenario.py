@@ -333,14 +333,23 @@ def _node(value: Any, where: str, default_cls: str, fail: Any) -> NodeSpec:
 
 
 def _overrides(value: Any, source: str) -> VehicleOverrides:
+    knots = None
     if isinstance(value, Mapping) and isinstance(value.get("grade"), list):
+        # knots are converted here, not by params.from_mapping (its fixed-length tuple coercion swaps
+        # value and type)
         value = dict(value)
+        raw = value.pop("grade")
         try:
-            value["grade"] = tuple((float(x), float(g)) for x, g in value["grade"])
+            knots = tuple((float(x), float(g)) for x, g in raw)
         except (TypeError, ValueError):
-            raise ConfigError(f"{source}: overrides.grade: expected [[position_m, grade], ...], "
-                              f"got {value['grade']!r}") from None
-    return from_mapping(VehicleOverrides, value, f"{source}: overrides")
+            raise ConfigError(f"{source}: overrides.grade: expected [[position_m, grade], ...], got {raw!r}") from None
+    overrides = from_mapping(VehicleOverrides, value, f"{source}: overrides")
+    if knots is not None:
+        try:
+            overrides = dataclasses.replace(overrides, grade=knots)
+        except ValueError as error:
+            raise ConfigError(f"{source}: overrides.{error}") from None
+    return overrides
 
 
 def _driver(value: Any, fail: Any) -> tuple[DriverEvent, ...]:
