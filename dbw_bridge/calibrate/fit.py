@@ -469,6 +469,8 @@ def fit_table(data: Extracted, conf: CalibrationConf | None = None, source: str 
     ref = np.full(len(speed), np.nan)
     for i in np.unique(si[inside]):
         cols = np.flatnonzero(np.isfinite(fitted[i]))
+        if len(cols) == 0:  # a row left out of the table
+            continue
         rows = inside & (si == i)
         ref[rows] = np.interp(command[rows], cells.commands[cols], fitted[i, cols])
     good = np.isfinite(ref)

@@ -272,7 +272,8 @@ def test_warnings_name_the_gaps_the_controller_will_hit():
 
     conf = CalibrationConf(speed_bin_edges_mps=(0.0, 4.0, 8.0, 12.0, 16.0),
                            command_bins_pct=(-60.0, -30.0, 0.0, 30.0, 60.0), fill_gaps=False)
-    data = _synthetic((2.0, 10.0), (-30.0, 0.0))  # no throttle, nothing at 6 or 14 m/s
+    data = _synthetic((2.0, 10.0), (-30.0, 0.0))  # no throttle, nothing at 6 m/s
+    data.segments += _synthetic((14.0,), (0.0,)).segments  # one cell only at 14 m/s
     result = fit_table(data, conf)
     warnings = gap_warnings(result)
     assert "4-8 m/s: no table row; the controller interpolates between the neighbouring rows" in warnings
@@ -280,7 +281,8 @@ def test_warnings_name_the_gaps_the_controller_will_hit():
     assert any(w.startswith("row 2 m/s: the table holds no positive acceleration") for w in warnings)
     assert any(w.startswith("row 10 m/s: the lowest command in the table is -30 %") for w in warnings)
     assert any(w.startswith("row 10 m/s: the highest command in the table is 0 %") for w in warnings)
-    assert "12-16 m/s: no data" in missing_cells(result)
+    assert "12-16 m/s: 1 covered cell(s): not in the table (a row needs two covered cells)" in warnings
+    assert "12-16 m/s: no data at -60, -30, 30, 60 %" in missing_cells(result)
     assert "0-4 m/s: no data at -60, 30, 60 %" in missing_cells(result)
     grid = coverage_grid(result).splitlines()
     assert grid[0].split()[-5:] == ["-60", "-30", "0", "30", "60"]
