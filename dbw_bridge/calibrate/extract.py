@@ -9,7 +9,8 @@ vehicle's pedal reports (``driver_throttle_pedal`` / ``driver_brake_pedal``
 roles). ``command_pct = throttle - brake``.
 
 Every frame passes its message's E2E check first, as in the bridge; rejected
-frames are counted and skipped.
+frames are counted and skipped, and so are speeds with ``speed_valid`` false
+and IMU values with ``imu_valid`` false.
 """
 
 from __future__ import annotations
@@ -167,6 +168,8 @@ def _read_log(path: Path, config: BridgeConfig, skip_bad_lines: bool, channel: s
                 if values is None:
                     rejected[f"{message.name}:{status.name}"] += 1
                     continue
+                if values.get("speed_valid") is False:
+                    values.pop("speed", None)
                 if values.get("imu_valid") is False:
                     values.pop("long_accel", None)
                     values.pop("pitch", None)
