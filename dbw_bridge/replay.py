@@ -499,6 +499,7 @@ class _ReplayLoop(_Loop):
         self._rows: list[str] = []
         self._lines: list[str] = []
         self._roles = tuple(config.inputs)
+        self._events_seen: list[Any] = []  # drained, not yet moved to self.events
 
     def run(self, frames: Iterator[RawFrame], progress: ProgressFn | None, every: int) -> None:
         bridge = self.bridge
@@ -506,6 +507,8 @@ class _ReplayLoop(_Loop):
         step = bridge.step
         per_id = self.per_id
         get_count = per_id.get
+        drain = bridge.drain_events
+        events = self._events_seen
         rows, lines = self._rows, self._lines
         row_of = self._row_maker()
         comparer = self.comparer
@@ -531,6 +534,9 @@ class _ReplayLoop(_Loop):
                     head_channel = f" {self.tx_channel} "
                 while next_t <= ts:
                     sent = step(next_t)
+                    new_events = drain()  # every cycle: the bridge keeps only its last 1000
+                    if new_events:
+                        events.extend(new_events)
                     record = bridge.last_cycle
                     rows.append(row_of(record))
                     if sent:
@@ -610,11 +616,13 @@ class _ReplayLoop(_Loop):
         self._drain()
 
     def _drain(self) -> None:
-        for event in self.bridge.drain_events():
+        self._events_seen.extend(self.bridge.drain_events())
+        for event in self._events_seen:
             if len(self.events) < MAX_EVENTS:
                 self.events.append({"time": event.time, "kind": event.kind, "detail": event.detail})
             else:
                 self.events_dropped += 1
+        self._events_seen.clear()
 
     def finish(self) -> None:
         self._flush()
@@ -754,7 +762,7 @@ class _DecodeLoop(_Loop):
                                     if looked_up < 2 * _CACHE_PAYLOADS:  # fewer than half were hits
                                         caches[cid] = None
                                 cache[data] = text
-                    append("%.6f,%s," % (ts, channel) + text)
+                    append(f"{ts:.6f},{channel},{text}")
                     if len(rows) >= _FLUSH_ROWS:
                         signals.write("".join(rows))
                         rows.clear()

@@ -12,7 +12,7 @@ from pathlib import Path
 import can
 import pytest
 
-from conftest import REFERENCE_CONFIG, REPO, RAV4_DIR
+from paths import RAV4_DIR, REFERENCE_CONFIG, REPO
 
 from dbw_bridge.canlog import CandumpReader, Frame, open_log
 from dbw_bridge.cli import main

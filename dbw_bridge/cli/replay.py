@@ -51,10 +51,11 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                         help="replay only frames of this log channel (repeatable)")
     parser.add_argument("--start", type=float, metavar="T", help="first log time to replay [s]")
     parser.add_argument("--end", type=float, metavar="T", help="last log time to replay [s] (inclusive)")
-    parser.add_argument("--decode-only", action="store_true",
-                        help="decode the configured inputs only: one signals.csv row per frame")
-    parser.add_argument("--compare", action="store_true",
-                        help="compare the log's command frames with what the bridge computes now")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--decode-only", action="store_true",
+                      help="decode the configured inputs only: one signals.csv row per frame")
+    mode.add_argument("--compare", action="store_true",
+                      help="compare the log's command frames with what the bridge computes now")
     parser.add_argument("--tolerance", type=float, default=1e-9,
                         help="--compare: a difference above this is a divergence (default: %(default)s)")
     parser.add_argument("--skip-bad-lines", action="store_true", help="skip and count malformed log lines")
@@ -150,9 +151,14 @@ def _run_to_bus(args: argparse.Namespace) -> int:
         bus = can.Bus(interface=args.interface, channel=args.channel)
     except (can.CanError, OSError, ValueError, ImportError) as error:
         raise BusError(f"cannot open {args.interface} {args.channel}: {error}") from error
+    frames = merge_logs(args.logs, skip_bad_lines=args.skip_bad_lines)
+    channels = set(args.log_channel) if args.log_channel else None
+    selected = (f for f in frames if (channels is None or str(f.channel) in channels)
+                and (args.start is None or f.timestamp >= args.start)
+                and (args.end is None or f.timestamp <= args.end))
     with bus:
-        result = play_to_bus(merge_logs(args.logs, skip_bad_lines=args.skip_bad_lines), bus, SystemClock(),
-                             rate=args.rate, only_ids=args.only_ids, exclude_ids=args.exclude_ids)
+        result = play_to_bus(selected, bus, SystemClock(), rate=args.rate,
+                             only_ids=args.only_ids, exclude_ids=args.exclude_ids)
     print(f"sent {result.sent} frames ({result.skipped} skipped, {result.errors} send errors), "
           f"worst lateness {result.max_lateness * 1e3:.3f} ms{' (interrupted)' if result.partial else ''}")
     return EXIT_INTERRUPTED if result.partial else EXIT_OK
