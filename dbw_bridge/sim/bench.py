@@ -485,7 +485,7 @@ class StreamingMetrics:
         self._plot_next = 0.0
         self.plot: dict[str, list[float]] = {k: [] for k in (
             "t", "target", "speed", "upper", "lower", "throttle", "brake", "error")}
-        self.frames = 0
+        self.buffered_frames_max = 0
 
     # -- recording ---------------------------------------------------------
 
@@ -511,6 +511,7 @@ class StreamingMetrics:
 
     def update(self, now: float, events: Sequence[Event] = (), final: bool = False) -> None:
         """Fold everything recorded up to ``now`` into the metrics (all of it when ``final``)."""
+        self.buffered_frames_max = max(self.buffered_frames_max, self.buffered_frames)
         tr = self._trace()
         b = math.inf if final else now - 1.05
         a = self._eval_from
@@ -528,6 +529,11 @@ class StreamingMetrics:
                 self.last_t = max(self.last_t, float(arr[-1]))
         if not final:
             self._trim(tr, b)
+
+    @property
+    def buffered_frames(self) -> int:
+        """Frames held for context right now (bounded: a few seconds plus the current leg)."""
+        return sum(len(frames) for _, frames in self._store.values())
 
     def _states(self, tr: M.Trace, a: float, b: float) -> None:
         sel = (tr.state_t >= a) & (tr.state_t < b)
@@ -929,6 +935,7 @@ def run_bench(scenario: Scenario, out_dir: str | Path | None = None, *,
             "driver_overrides_seen": monitor.overrides,
             "bridge_stats": bench.bridge_node.bridge.stats.as_dict() if hasattr(node, "bridge") else None,
             "peak_rss_kb": peak_rss_kb(),
+            "metric_buffer_frames_max": stream.buffered_frames_max,
         })
         checks = _checks(scenario.expect, metrics)
         metrics["checks"] = [{"name": c.name, "value": c.value, "goal": c.goal, "passed": c.passed} for c in checks]

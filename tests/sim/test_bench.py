@@ -1,0 +1,272 @@
+"""The bench end to end: short runs of every scenario against its thresholds, determinism,
+fault reactions checked from the bus log, the streaming metrics against the whole-trace ones,
+and the ``bench`` and ``sim`` commands."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from dbw_bridge.canlog import CandumpReader
+from dbw_bridge.cli import main
+from dbw_bridge.sim import metrics as M
+from dbw_bridge.sim._frames import load_codec
+from dbw_bridge.sim.bench import StreamingMetrics, run_bench
+from dbw_bridge.sim.scenario import SCENARIO_DIR, load_scenario
+
+#: Shortened runs [s]: long enough for two stops of the urban profile, the fault and its reaction.
+SHORT = {
+    "urban": 60.0, "hills": 60.0, "heavy": 60.0, "slow_actuators": 60.0, "highway": 75.0,
+    "reverse": None, "speed_timeout": 24.0, "e2e_burst": 24.0, "driver_override": 24.0, "planner_stop": 24.0,
+}
+FAULT_SCENARIOS = ("speed_timeout", "e2e_burst", "driver_override", "planner_stop")
+
+_cache: dict[str, object] = {}
+
+
+def _result(name: str, tmp_path_factory: pytest.TempPathFactory):
+    if name not in _cache:
+        out = tmp_path_factory.mktemp(name)
+        scenario = load_scenario(SCENARIO_DIR / f"{name}.yaml")
+        _cache[name] = run_bench(scenario, out, duration=SHORT[name], write_report=False)
+    return _cache[name]
+
+
+def _frames(path: Path):
+    codec = load_codec()
+    with CandumpReader(path) as reader:
+        for frame in reader:
+            layout = codec.message(frame.arbitration_id) if frame.arbitration_id in codec else None
+            if layout is not None:
+                yield frame.timestamp, layout.name, codec.decode(frame.arbitration_id, frame.data)
+
+
+@pytest.mark.parametrize("name", sorted(SHORT))
+def test_short_run_meets_its_thresholds(name: str, tmp_path_factory: pytest.TempPathFactory) -> None:
+    result = _result(name, tmp_path_factory)
+    failed = [(c.name, c.value, c.goal) for c in result.checks if not c.passed]
+    assert not failed
+    assert result.checks, "the scenario checks something"
+    m = result.metrics
+    assert m["overlap_cycles"] == 0
+    assert m["engaged_at"] is not None and m["engaged_at"] <= 1.05
+    for key in ("bus.log", "signals.csv", "metrics.json"):
+        assert (result.out_dir / key).stat().st_size > 0
+
+
+@pytest.mark.parametrize("name", FAULT_SCENARIOS)
+def test_fault_reaction_from_the_bus_log(name: str, tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Checked again from bus.log alone: after detection, throttle 0 within one cycle; a safe state follows."""
+    result = _result(name, tmp_path_factory)
+    (reaction,) = result.metrics["fault_reactions"]
+    onset, detected = reaction["fault_time"], reaction["detection_time"]
+    assert detected is not None and onset <= detected <= onset + 0.15
+    throttle = [(t, v) for t, msg, v in _frames(result.out_dir / "bus.log") if msg == "THROTTLE_CMD"]
+    after = [(t, v["THROTTLE_PEDAL_CMD"]) for t, v in throttle if t >= detected - 1e-9]
+    assert after[0][0] == pytest.approx(detected, abs=1e-6), "a command frame in the detecting cycle"
+    assert all(pct == 0.0 for t, pct in after if t >= detected - 1e-9 + 0.01 + 1e-9)
+    assert reaction["detect_to_throttle_zero_cycles"] <= 1
+    states = [(t, v["DBW_STATE"]) for t, msg, v in _frames(result.out_dir / "bus.log") if msg == "DBW_STATUS"]
+    assert any(t >= onset and s in (0, 3) for t, s in states)
+
+
+def test_no_enable_after_driver_override(tmp_path_factory: pytest.TempPathFactory) -> None:
+    result = _result("driver_override", tmp_path_factory)
+    frames = list(_frames(result.out_dir / "bus.log"))
+    first = next(t for t, msg, v in frames if msg == "DRIVER_RPT" and v["BRAKE_PRESSED"] and t > 1.5)
+    enables = [(t, msg) for t, msg, v in frames if t >= first and (
+        (msg == "THROTTLE_CMD" and v["THROTTLE_ENABLE"]) or (msg == "BRAKE_CMD" and v["BRAKE_ENABLE"]))]
+    assert enables == []
+    assert result.metrics["enable_frames_after_override"] == 0
+    assert result.metrics["driver_overrides_seen"] == [pytest.approx(first)]
+
+
+def test_reverse_manoeuvre_drives_both_ways(tmp_path_factory: pytest.TempPathFactory) -> None:
+    result = _result("reverse", tmp_path_factory)
+    speeds = [(v["VEH_SPEED"], v["DIRECTION"]) for _, msg, v in _frames(result.out_dir / "bus.log")
+              if msg == "VEHICLE_SPEED_RPT"]
+    assert max(s for s, d in speeds if d == 1) > 8.0  # km/h forwards
+    assert max(s for s, d in speeds if d == 2) > 5.0  # and in reverse
+    assert len(result.metrics["stop_errors_m"]) == 2
+
+
+def test_same_seed_same_bus_log(tmp_path: Path) -> None:
+    scenario = load_scenario(SCENARIO_DIR / "e2e_burst.yaml").with_overrides(seed=3)
+    a = run_bench(scenario, tmp_path / "a", duration=21.0, write_report=False)
+    b = run_bench(scenario, tmp_path / "b", duration=21.0, write_report=False)
+    assert (tmp_path / "a" / "bus.log").read_bytes() == (tmp_path / "b" / "bus.log").read_bytes()
+    assert a.metrics["speed_rmse_mps"] == b.metrics["speed_rmse_mps"]
+    # a noisy run differs with another seed
+    noisy = scenario.with_overrides(vehicle=scenario.vehicle.__class__(scenario.vehicle.cls,
+                                                                       {"speed_noise_mps": 0.05}))
+    run_bench(noisy, tmp_path / "c", duration=3.0, write_report=False)
+    run_bench(noisy.with_overrides(seed=4), tmp_path / "d", duration=3.0, write_report=False)
+    assert (tmp_path / "c" / "bus.log").read_bytes() != (tmp_path / "d" / "bus.log").read_bytes()
+
+
+def test_streaming_metrics_equal_whole_trace(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """The chunked numbers of the urban run equal :mod:`metrics` applied to the whole bus log."""
+    result = _result("urban", tmp_path_factory)
+    m = result.metrics
+    recorder = M.TraceRecorder()
+    with CandumpReader(result.out_dir / "bus.log") as reader:
+        for frame in reader:
+            recorder.feed(frame.arbitration_id, frame.data, frame.timestamp)
+    tr = recorder.trace()
+    t0, t1 = m["engaged_at"], math.inf
+    rmse, max_err = M.speed_tracking_error(tr.target_t, tr.target_speed, tr.speed_t, tr.speed, t0, t1)
+    assert m["speed_rmse_mps"] == pytest.approx(rmse, rel=1e-9)
+    assert m["speed_max_error_mps"] == pytest.approx(max_err, rel=1e-9)
+    band = M.tolerance_band_violations(tr.target_t, tr.target_speed, tr.speed_t, tr.speed, t_start=t0)
+    assert (m["band_violations"], m["band_violation_s"]) == (band.count, pytest.approx(band.seconds))
+    ct, thr, brk = M.pair_cycles(tr.throttle_t, tr.throttle, tr.brake_t, tr.brake)
+    assert m["overlap_cycles"] == M.overlap_cycles(thr, brk)
+    sel = ct >= t0
+    assert m["pedal_switches"] == M.pedal_switches(thr[sel], brk[sel])
+    sel = tr.speed_t >= t0
+    assert m["jerk_rms_mps3"] == pytest.approx(M.jerk_rms(tr.speed_t[sel], tr.speed[sel]), rel=0.02)
+    stops = M.stop_position_errors(tr.target_t, tr.target_speed, tr.speed_t, tr.speed)
+    assert m["stop_errors_m"] == pytest.approx(stops)
+
+
+def test_band_violation_across_a_chunk_boundary_counts_once() -> None:
+    """A 3 s excursion spanning chunk boundaries is one violation of 3 s."""
+    codec = load_codec()
+    stream = StreamingMetrics(codec, (), 0.01, 20.0)
+    target = codec.message("LON_TARGET")
+    speed = codec.message("VEHICLE_SPEED_RPT")
+    status = codec.message("DBW_STATUS")
+    for k in range(2001):
+        t = k * 0.01
+        v_kmh = 36.0 + (10.0 if 7.0 <= t < 10.0 else 0.0)
+        values = {s.name: 0 for s in speed.signals} | {"VEH_SPEED": v_kmh, "DIRECTION": 1, "SPEED_VALID": 1}
+        stream(None, can.Message(arbitration_id=speed.frame_id, data=codec.encode(speed.name, values)), t)
+        if k % 2 == 0:
+            values = {s.name: 0 for s in target.signals} | {"TARGET_SPEED": 10.0, "ENGAGE_REQUEST": 1}
+            stream(None, can.Message(arbitration_id=target.frame_id, data=codec.encode(target.name, values)), t)
+            values = {s.name: 0 for s in status.signals} | {"DBW_STATE": 2}
+            stream(None, can.Message(arbitration_id=status.frame_id, data=codec.encode(status.name, values)), t)
+        if k and k % 250 == 0:  # a chunk every 2.5 s
+            stream.update(t)
+    m = stream.finish(20.0)
+    assert m["band_violations"] == 1
+    assert m["band_violation_s"] == pytest.approx(3.0, abs=0.02)
+
+
+def test_memory_stays_bounded_over_a_long_drive(tmp_path: Path) -> None:
+    """The metric buffer holds a few seconds of frames, whatever the length of the run."""
+    scenario = load_scenario(SCENARIO_DIR / "highway.yaml")
+    result = run_bench(scenario, None, duration=90.0, write_report=False)
+    per_second = result.metrics["frames"] / 90.0
+    assert result.metrics["metric_buffer_frames_max"] < per_second * 60  # the longest leg, not the run
+
+
+def test_udds_cycle(cycles_dir: Path, tmp_path: Path) -> None:
+    """The first 130 s of the FASTSim UDDS through --cycle: the urban goals."""
+    scenario = load_scenario(SCENARIO_DIR / "urban.yaml")
+    result = run_bench(scenario, tmp_path, profile=cycles_dir / "udds.csv", duration=130.0, write_report=False)
+    assert result.metrics["profile"] == "udds"
+    assert result.passed, [(c.name, c.value) for c in result.checks if not c.passed]
+
+
+def test_report_png(tmp_path_factory: pytest.TempPathFactory, tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    from dbw_bridge.sim.report import write_report
+
+    result = _result("speed_timeout", tmp_path_factory)
+    png = write_report(result, tmp_path / "report.png")
+    assert png is not None and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_skipped_without_matplotlib(tmp_path_factory, tmp_path, monkeypatch, caplog) -> None:
+    from dbw_bridge.sim.report import write_report
+
+    result = _result("speed_timeout", tmp_path_factory)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    assert write_report(result, tmp_path / "report.png") is None
+    assert not (tmp_path / "report.png").exists()
+    assert "matplotlib is not installed" in caplog.text
+
+
+def test_cli_bench_end_to_end(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    assert main(["bench", "--out", str(out), "--duration", "20"]) == 0
+    printed = capsys.readouterr().out
+    assert "speed RMSE" in printed and "result: PASS" in printed
+    assert {p.name for p in out.iterdir()} >= {"bus.log", "signals.csv", "metrics.json", "report.png"}
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["passed"] is True and metrics["scenario"] == "urban"
+    header = (out / "signals.csv").read_text().splitlines()[0].split(",")
+    assert header[:4] == ["time_s", "state", "fault_flags", "target_speed_mps"]
+
+
+def test_cli_bench_failed_threshold_and_bad_input(tmp_path: Path, capsys) -> None:
+    strict = tmp_path / "strict.yaml"
+    strict.write_text(f"config: {SCENARIO_DIR.parent / 'reference.yaml'}\nexpect: {{rmse_kmh_max: 0.0001}}\n")
+    assert main(["bench", "--scenario", str(strict), "--out", str(tmp_path / "o"), "--duration", "8",
+                 "--no-report"]) == 1
+    assert "FAIL: speed RMSE" in capsys.readouterr().out
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("expect: {rmse: 1}\n")
+    assert main(["bench", "--scenario", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "expect.rmse: unknown key" in capsys.readouterr().err
+    assert main(["bench", "--cycle", str(tmp_path / "none.csv"), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_cli_bench_cycle_override(tmp_path: Path, capsys) -> None:
+    csv_path = tmp_path / "ramp.csv"
+    csv_path.write_text("t,speed\n0,0\n2,0\n8,5\n14,5\n20,0\n24,0\n")
+    assert main(["bench", "--cycle", str(csv_path), "--out", str(tmp_path / "o"), "--no-report"]) == 0
+    metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert metrics["profile"] == "ramp" and metrics["duration_s"] == pytest.approx(28.0)
+
+
+def test_cli_sim_on_the_virtual_bus(capsys) -> None:
+    """`dbw-bridge sim` sends the vehicle's and planner's frames on time, protected."""
+    channel = f"dbw_sim_test_{time.monotonic_ns()}"
+    received: list[can.Message] = []
+    with can.Bus(interface="virtual", channel=channel) as listener:
+        stop = threading.Event()
+
+        def listen() -> None:
+            while not stop.is_set():
+                msg = listener.recv(timeout=0.05)
+                if msg is not None:
+                    received.append(msg)
+
+        thread = threading.Thread(target=listen)
+        thread.start()
+        try:
+            code = main(["sim", "--interface", "virtual", "--channel", channel, "--planner", "--duration", "0.4"])
+        finally:
+            stop.set()
+            thread.join()
+    assert code == 0
+    assert "frames sent" in capsys.readouterr().out
+    codec = load_codec()
+    ids = {m.arbitration_id for m in received}
+    assert {0x100, 0x101, 0x102, 0x103, 0x300} <= ids
+    speed = [m for m in received if m.arbitration_id == 0x100]
+    assert 25 <= len(speed) <= 45  # 10 ms reports over 0.4 s
+    from dbw_bridge.e2e import E2EStatus, make_scheme
+
+    scheme = make_scheme("crc8_j1850", 8)
+    assert all(scheme.check(m.arbitration_id, m.data) == E2EStatus.OK for m in received)
+    counters = [scheme.counter(m.data) for m in speed]
+    assert all((b - a) % 16 == 1 for a, b in zip(counters, counters[1:]))
+    assert codec.decode(0x300, received[[m.arbitration_id for m in received].index(0x300)].data)["TARGET_SPEED"] == 0
+
+
+def test_sim_has_room_for_sub_commands() -> None:
+    from dbw_bridge.cli import build_parser
+
+    args = build_parser().parse_args(["sim", "--interface", "virtual"])
+    assert args.sim_command is None and args.func.__module__ == "dbw_bridge.cli.sim"
