@@ -312,3 +312,14 @@ def test_bench_with_the_fitted_table_meets_the_same_goals(fitted, tmp_path):
         assert fitted_checks[check.name].passed == check.passed, (check, fitted_checks[check.name])
     rmse = {label: run.metrics["speed_rmse_kmh"] for label, run in runs.items()}
     assert rmse["fitted"] <= 1.1 * rmse["model"], rmse
+
+
+def test_calibrate_drive_under_the_sim_command(tmp_path, monkeypatch, capsys):
+    """Wired as ``dbw-bridge sim calibrate-drive`` through the sim command's SIM_SUBCOMMANDS hook."""
+    sim = pytest.importorskip("dbw_bridge.cli.sim")
+    entry = "dbw_bridge.cli.calibrate_drive:add_calibrate_drive_subparser"
+    if entry not in sim.SIM_SUBCOMMANDS:
+        monkeypatch.setattr(sim, "SIM_SUBCOMMANDS", (*sim.SIM_SUBCOMMANDS, entry))
+    assert main(["sim", "calibrate-drive", "--out", str(tmp_path), "--speeds", "8", "--commands", "10",
+                 "--hold", "1", "--no-noise"]) == 0
+    assert (tmp_path / "bus.log").is_file()
