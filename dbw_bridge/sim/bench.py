@@ -843,22 +843,33 @@ class BenchResult:
         return all(c.passed for c in self.checks)
 
 
-def peak_rss_kb() -> int:
-    """Peak resident set size of this process so far [KiB] (VmHWM)."""
+def _status_kb(key: str) -> int | None:
     try:
         for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
+            if line.startswith(key):
                 return int(line.split()[1])
     except OSError:
         pass
-    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    return None
+
+
+def peak_rss_kb() -> int:
+    """Peak resident set size of this process so far [KiB] (VmHWM; ru_maxrss without /proc)."""
+    value = _status_kb("VmHWM:")
+    return value if value is not None else int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
+def rss_kb() -> int:
+    """Current resident set size [KiB] (VmRSS; the peak without /proc)."""
+    value = _status_kb("VmRSS:")
+    return value if value is not None else peak_rss_kb()
 
 
 def run_bench(scenario: Scenario, out_dir: str | Path | None = None, *,
               profile: str | Path | SpeedProfile | None = None, duration: float | None = None,
               realtime: bool = False, progress: ProgressFn | None = None, signals_every: int = 1,
               write_bus_log: bool = True, write_report: bool = True,
-              rss_samples: list[tuple[float, int]] | None = None) -> BenchResult:
+              rss_samples: list[tuple[float, int, int]] | None = None) -> BenchResult:
     """Run ``scenario`` in closed loop and measure it (see the module docstring).
 
     :param out_dir: where to write the outputs (created; None: write nothing).
@@ -867,7 +878,7 @@ def run_bench(scenario: Scenario, out_dir: str | Path | None = None, *,
     :param realtime: pace the virtual clock to the wall clock.
     :param progress: called as ``progress(sim_now, sim_total)`` after every chunk.
     :param signals_every: write every n-th bridge cycle to ``signals.csv``.
-    :param rss_samples: if given, ``(sim_time, peak RSS KiB)`` is appended after every chunk.
+    :param rss_samples: if given, ``(sim_time, peak RSS KiB, current RSS KiB)`` is appended after every chunk.
     :raises ConfigError: a bad scenario (profile, node, fault).
     """
     out = Path(out_dir) if out_dir is not None else None
@@ -915,7 +926,7 @@ def run_bench(scenario: Scenario, out_dir: str | Path | None = None, *,
                 if progress is not None:
                     progress(t, total)
                 if rss_samples is not None:
-                    rss_samples.append((t, peak_rss_kb()))
+                    rss_samples.append((t, peak_rss_kb(), rss_kb()))
         wall = time.perf_counter() - wall0
         cpu = time.process_time() - cpu0
         events = events_of()

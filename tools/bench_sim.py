@@ -1,0 +1,193 @@
+"""The bench goal table (issue 5) and the long-drive memory check.
+
+Runs every shipped scenario (and the FASTSim UDDS through the urban scenario
+when ``../shared/data/cycles`` is present), then prints each goal with its
+measured value, the scenario and the real-time factors. ``--hours H`` instead
+drives the UDDS (or the urban profile) back to back for H simulated hours and
+samples the peak RSS (VmHWM) and the current RSS as it goes, to show that it
+stays flat. ``--markdown`` prints the tables as Markdown for docs/bench.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from dbw_bridge.sim.bench import BenchResult, run_bench  # noqa: E402
+from dbw_bridge.sim.planner import load_profile  # noqa: E402
+from dbw_bridge.sim.profile import SpeedProfile  # noqa: E402
+from dbw_bridge.sim.scenario import SCENARIO_DIR, load_scenario  # noqa: E402
+
+log = logging.getLogger("bench_sim")
+
+CYCLES = ROOT.parent / "shared" / "data" / "cycles"
+#: (label, scenario, uses the UDDS cycle)
+RUNS = (
+    ("nominal urban", "urban", False),
+    ("FASTSim UDDS", "urban", True),
+    ("heavy load (+30 % mass)", "heavy", False),
+    ("slow actuators (+100 ms)", "slow_actuators", False),
+    ("hills (+/-6 %)", "hills", False),
+    ("highway", "highway", False),
+    ("reverse manoeuvre", "reverse", False),
+    ("speed reports stop", "speed_timeout", False),
+    ("E2E corruption burst", "e2e_burst", False),
+    ("driver brake override", "driver_override", False),
+    ("planner stops sending", "planner_stop", False),
+)
+RTF_GOAL = 300.0
+
+
+def _table(rows: list[tuple[str, ...]], markdown: bool) -> str:
+    if markdown:
+        head, *body = rows
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(r) + " |" for r in body]
+        return "\n".join(lines)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    out = []
+    for i, r in enumerate(rows):
+        out.append("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+        if i == 0:
+            out.append("  ".join("-" * w for w in widths))
+    return "\n".join(out)
+
+
+def _fmt(value: object) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.3g}" if abs(value) < 100 else f"{value:.0f}"
+    return str(value)
+
+
+def goal_table(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    results: list[tuple[str, BenchResult]] = []
+    only = set(args.only.split(",")) if args.only else None
+    for label, name, udds in RUNS:
+        if only is not None and name not in only and not (udds and "udds" in only):
+            continue
+        if udds and not (Path(args.cycles) / "udds.csv").is_file():
+            print(f"{label}: skipped ({args.cycles}/udds.csv not found)")
+            continue
+        scenario = load_scenario(SCENARIO_DIR / f"{name}.yaml")
+        profile = Path(args.cycles) / "udds.csv" if udds else None
+        tag = "udds" if udds else name
+        result = run_bench(scenario, out / tag, profile=profile, write_report=not args.no_report)
+        m = result.metrics
+        print(f"{label:28s} {m['duration_s']:6.0f} s in {m['wall_s']:5.1f} s wall / {m['cpu_s']:5.1f} s CPU: "
+              f"RTF {m['real_time_factor']:4.0f}x (CPU {m['real_time_factor_cpu']:4.0f}x)  "
+              f"{'PASS' if result.passed else 'FAIL'}", flush=True)
+        results.append((label, result))
+
+    rows = [("goal", "run", "value", "target", "")]
+    failed = 0
+    for label, result in results:
+        for c in result.checks:
+            value = c.value
+            if isinstance(value, float) and c.name in ("speed RMSE", "max speed error"):
+                value = f"{value:.3f} km/h"
+            rows.append((c.name, label, _fmt(value), c.goal, "PASS" if c.passed else "FAIL"))
+            failed += not c.passed
+    for label, result in results:
+        if label == "FASTSim UDDS":
+            rtf = result.metrics["real_time_factor"]
+            cpu = result.metrics["real_time_factor_cpu"]
+            ok = rtf >= RTF_GOAL
+            rows.append(("real-time factor (wall)", label, f"{rtf:.0f}x", f">= {RTF_GOAL:.0f}x", "PASS" if ok else "FAIL"))
+            rows.append(("real-time factor (CPU time)", label, f"{cpu:.0f}x", f">= {RTF_GOAL:.0f}x",
+                         "PASS" if cpu >= RTF_GOAL else "FAIL"))
+            failed += not ok
+    print()
+    print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
+          f"load average {os.getloadavg()[0]:.1f}")
+    print(_table(rows, args.markdown))
+    extra = [("run", "RMSE [km/h]", "max err [km/h]", "band", "overlap", "switch/min", "jerk RMS", "stop err [m]",
+              "RTF")]
+    for label, result in results:
+        m = result.metrics
+        extra.append((label, _fmt(m["speed_rmse_kmh"]), _fmt(m["speed_max_error_kmh"]), str(m["band_violations"]),
+                      str(m["overlap_cycles"]), _fmt(m["pedal_switches_per_min"]), _fmt(m["jerk_rms_mps3"]),
+                      _fmt(m["stop_error_max_abs_m"]), f"{m['real_time_factor']:.0f}x"))
+    print()
+    print(_table(extra, args.markdown))
+    return 1 if failed else 0
+
+
+def _repeated(profile: SpeedProfile, seconds: float) -> SpeedProfile:
+    """``profile`` back to back (1 s apart) until it covers ``seconds``."""
+    times: list[float] = []
+    speeds: list[float] = []
+    offset = 0.0
+    while offset < seconds:
+        times += [offset + t for t in profile.times]
+        speeds += list(profile.signed_speeds)
+        offset = times[-1] + 1.0
+    return SpeedProfile(times, speeds, name=f"{profile.name} x{len(times) // len(profile.times)}")
+
+
+def long_drive(args: argparse.Namespace) -> int:
+    seconds = args.hours * 3600.0
+    udds = Path(args.cycles) / "udds.csv"
+    base = load_profile(udds if udds.is_file() else "urban")
+    profile = _repeated(base, seconds)
+    scenario = load_scenario(SCENARIO_DIR / "urban.yaml")
+    scenario = dataclasses.replace(scenario, expect=dataclasses.replace(scenario.expect, switches_per_min_max=None))
+    samples: list[tuple[float, int, int]] = []
+    out = Path(args.out) / f"long_{args.hours:g}h"
+    print(f"{args.hours:g} h simulated: {profile!r}; bus.log and signals.csv (every {args.signals_every}th cycle) "
+          f"streamed to {out}/", flush=True)
+    started = time.perf_counter()
+
+    def progress(now: float, total: float) -> None:
+        if samples and int(now) % 1800 < 5:
+            t, hwm, rss = samples[-1]
+            print(f"  {now / 3600:5.2f} h simulated, {time.perf_counter() - started:6.0f} s wall: "
+                  f"peak RSS {hwm / 1024:6.1f} MiB, RSS {rss / 1024:6.1f} MiB", flush=True)
+
+    result = run_bench(scenario, out, profile=profile, duration=seconds, progress=progress,
+                       signals_every=args.signals_every, write_report=not args.no_report, rss_samples=samples)
+    m = result.metrics
+    rows = [("simulated [h]", "peak RSS [MiB]", "RSS [MiB]")]
+    marks = [h * 3600.0 for h in range(0, int(args.hours) + 1)] + [seconds]
+    for mark in marks:
+        sample = min(samples, key=lambda s: abs(s[0] - max(mark, samples[0][0])))
+        rows.append((f"{sample[0] / 3600:.2f}", f"{sample[1] / 1024:.1f}", f"{sample[2] / 1024:.1f}"))
+    print(_table(rows, args.markdown))
+    first_hour = next((s for s in samples if s[0] >= 3600.0), samples[-1])
+    growth = (samples[-1][1] - first_hour[1]) / 1024
+    print(f"peak RSS after 1 h {first_hour[1] / 1024:.1f} MiB, at the end {samples[-1][1] / 1024:.1f} MiB "
+          f"(+{growth:.1f} MiB over the remaining {args.hours - 1:g} h); metric buffer at most "
+          f"{m['metric_buffer_frames_max']} frames; RTF {m['real_time_factor']:.0f}x "
+          f"(CPU {m['real_time_factor_cpu']:.0f}x); RMSE {m['speed_rmse_kmh']:.3f} km/h, "
+          f"band violations {m['band_violations']}, {m['frames']} frames")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=str(ROOT / "out" / "bench_sim"), help="output directory (default: %(default)s)")
+    parser.add_argument("--cycles", default=str(CYCLES), help="FASTSim cycles directory (default: %(default)s)")
+    parser.add_argument("--only", metavar="NAMES", help="comma-separated scenario names (udds for the UDDS run)")
+    parser.add_argument("--hours", type=float, help="instead: an H-hour drive, measuring peak RSS")
+    parser.add_argument("--signals-every", type=int, default=100, metavar="N",
+                        help="--hours: signals.csv every N-th cycle (default: %(default)s)")
+    parser.add_argument("--no-report", action="store_true", help="skip report.png")
+    parser.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    return long_drive(args) if args.hours else goal_table(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
