@@ -26,6 +26,7 @@ import inspect
 import json
 import logging
 import math
+import operator
 import resource
 import time
 from collections import deque
@@ -316,11 +317,15 @@ class SignalsWriter:
     """``on_cycle`` hook writing one CSV row per bridge cycle (every ``every``-th cycle)."""
 
     def __init__(self, handle: IO[str], every: int = 1) -> None:
-        self._writer = csv.writer(handle, lineterminator="\n")
-        self._writer.writerow(SIGNAL_COLUMNS + DEBUG_COLUMNS)
+        self._handle = handle
+        handle.write(",".join(SIGNAL_COLUMNS + DEBUG_COLUMNS) + "\n")
         self.every = max(1, every)
         self._n = 0
-        self._blank = ("",) * len(DEBUG_COLUMNS)
+        self._debug = operator.attrgetter(*DEBUG_COLUMNS)
+        self._blank = "," * len(DEBUG_COLUMNS) + "\n"
+        self._head = "%.3f,%s,%d,%.6g,%.6g,%.6g,%s,%.6g,%.6g,%.6g,%d,%.6g"
+        self._tail = ",%.6g" * len(DEBUG_COLUMNS) + "\n"
+        self._lines: list[str] = []
 
     def __call__(self, bridge: Bridge, now: float) -> None:
         n = self._n
@@ -331,33 +336,52 @@ class SignalsWriter:
         if c is None:
             return
         cmd = c.command
-        row = [f"{c.time:.3f}", c.state.name, int(c.faults), _g(c.target_speed), _g(c.target_accel), _g(c.speed),
-               c.gear, _g(c.pitch), _g(cmd.throttle_pct), _g(cmd.brake_pct), int(cmd.enable), _g(cmd.accel_cmd)]
+        line = self._head % (c.time, c.state.name, c.faults, c.target_speed, c.target_accel, c.speed, c.gear,
+                             c.pitch, cmd.throttle_pct, cmd.brake_pct, cmd.enable, cmd.accel_cmd)
         d = c.debug
-        if d is None:
-            row.extend(self._blank)
-        else:
-            row.extend(_g(getattr(d, name)) for name in DEBUG_COLUMNS)
-        self._writer.writerow(row)
+        line += self._blank if d is None else self._tail % self._debug(d)
+        lines = self._lines
+        lines.append(line)
+        if len(lines) >= 2048:
+            self.flush()
 
-
-def _g(x: Any) -> str:
-    if isinstance(x, bool):
-        return "1" if x else "0"
-    if isinstance(x, int):
-        return str(x)
-    return f"{x:.6g}"
+    def flush(self) -> None:
+        """Write the buffered rows."""
+        self._handle.write("".join(self._lines))
+        self._lines.clear()
 
 
 class BusLogTap:
-    """Network tap writing every delivered frame as a candump ``-L`` line."""
+    """Network tap writing every delivered frame as a candump ``-L`` line (buffered).
 
-    def __init__(self, writer: CandumpWriter, channel: str = "vcan0") -> None:
-        self._write = writer.write
-        self._channel = channel
+    Classic data frames are formatted here, exactly as
+    :func:`~dbw_bridge.canlog.format_candump_line` does but faster; any other
+    frame goes through a :class:`~dbw_bridge.canlog.CandumpWriter` on the same file.
+    """
+
+    def __init__(self, handle: IO[str], channel: str = "vcan0") -> None:
+        self._handle = handle
+        self._writer = CandumpWriter(handle, default_channel=channel)
+        self._std = f"(%017.6f) {channel} %03X#%s\n"
+        self._ext = f"(%017.6f) {channel} %08X#%s\n"
+        self._lines: list[str] = []
 
     def __call__(self, sender: str, msg: can.Message, now: float) -> None:
-        self._write(Frame(now, self._channel, msg.arbitration_id, bytes(msg.data), msg.is_extended_id))
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd or len(msg.data) > 8:
+            self.flush()
+            self._writer.write(Frame.from_message(msg)._replace(timestamp=now, channel=None))
+            return
+        lines = self._lines
+        lines.append((self._ext if msg.is_extended_id else self._std) % (now, msg.arbitration_id,
+                                                                         msg.data.hex().upper()))
+        if len(lines) >= 4096:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered lines."""
+        if self._lines:
+            self._handle.write("".join(self._lines))
+            self._lines.clear()
 
 
 class OverrideMonitor:
@@ -389,6 +413,8 @@ class OverrideMonitor:
         if entry is None:
             return
         name, decode = entry
+        if not self.pending and name in ("THROTTLE_CMD", "BRAKE_CMD"):
+            return
         try:
             v = decode(msg.data)
         except Exception:  # a corrupted frame can still decode; a short one cannot
@@ -426,14 +452,25 @@ class _FaultTrack:
     detect_to_throttle_zero: float | None = None
 
 
+#: Trace fields by the message they come from (the first is that message's time column).
+_TRACE_GROUPS = {
+    "target": ("target_t", "target_speed", "target_accel", "stop_distance", "engage_request"),
+    "speed": ("speed_t", "speed"),
+    "throttle": ("throttle_t", "throttle", "throttle_enable"),
+    "brake": ("brake_t", "brake", "brake_enable"),
+    "state": ("state_t", "dbw_state", "fault_flags", "accel_cmd"),
+}
+
+
 class StreamingMetrics:
     """The bench metrics of :mod:`dbw_bridge.sim.metrics`, in chunks, in bounded memory.
 
     Call :meth:`update` after every chunk of simulation with the current time
     (and the bridge's events so far), :meth:`finish` at the end. The
-    frames of the metric sources are kept (raw) for a few seconds of context
-    after each update, plus the current leg for the stop metric; each update
-    decodes them through a fresh :class:`~dbw_bridge.sim.metrics.TraceRecorder`.
+    frames of the metric sources recorded since the last update are decoded
+    once (a fresh :class:`~dbw_bridge.sim.metrics.TraceRecorder`) and appended
+    to the kept trace, which is trimmed to a few seconds of context, plus the
+    current leg for the stop metric.
 
     Tracking metrics (RMSE, band, switches, jerk, stops) cover the first
     engaged stretch: from the first DBW_STATUS reporting ENGAGED to the first
@@ -486,6 +523,8 @@ class StreamingMetrics:
         self.plot: dict[str, list[float]] = {k: [] for k in (
             "t", "target", "speed", "upper", "lower", "throttle", "brake", "error")}
         self.buffered_frames_max = 0
+        self._kept: M.Trace | None = None
+        self._long_leg = False
 
     # -- recording ---------------------------------------------------------
 
@@ -496,12 +535,20 @@ class StreamingMetrics:
             entry[1].append((now, bytes(msg.data)))
 
     def _trace(self) -> M.Trace:
+        """The kept trace plus the frames recorded since the last update (decoded once)."""
         recorder = M.TraceRecorder(self.codec)
         feed = recorder.feed
         for fid, (_, frames) in self._store.items():
             for t, data in frames:
                 feed(fid, data, t)
-        return recorder.trace()
+            frames.clear()
+        new = recorder.trace()
+        old = self._kept
+        if old is not None:
+            new = M.Trace(**{name: np.concatenate((getattr(old, name), getattr(new, name)))
+                             for group in _TRACE_GROUPS.values() for name in group})
+        self._kept = new
+        return new
 
     # -- helpers -----------------------------------------------------------
 
@@ -532,12 +579,16 @@ class StreamingMetrics:
 
     @property
     def buffered_frames(self) -> int:
-        """Frames held for context right now (bounded: a few seconds plus the current leg)."""
-        return sum(len(frames) for _, frames in self._store.values())
+        """Samples held right now: new frames plus the decoded context (a few seconds plus the current leg)."""
+        kept = self._kept
+        held = sum(len(getattr(kept, names[0])) for names in _TRACE_GROUPS.values()) if kept is not None else 0
+        return held + sum(len(frames) for _, frames in self._store.values())
 
     def _states(self, tr: M.Trace, a: float, b: float) -> None:
         sel = (tr.state_t >= a) & (tr.state_t < b)
-        for t, s, f in zip(tr.state_t[sel].tolist(), tr.dbw_state[sel].tolist(), tr.fault_flags[sel].tolist()):
+        states = tr.dbw_state[sel].astype(int).tolist()
+        flags = tr.fault_flags[sel].astype(int).tolist()
+        for t, s, f in zip(tr.state_t[sel].tolist(), states, flags):
             if self._state_last == DbwState.ENGAGED:
                 self._engaged_s += t - self._state_t
             if s != self._state_last:
@@ -713,13 +764,23 @@ class StreamingMetrics:
             elif moving.any():
                 keep_leg = min(keep, float(tr.target_t[0]))
         if keep - keep_leg > MAX_LEG_S:
-            self._legs_skipped += 1
-            log.warning("bench: a leg longer than %.0f s without a stop; its stop error is not computed", MAX_LEG_S)
+            if not self._long_leg:
+                self._legs_skipped += 1
+                log.warning("bench: a leg longer than %.0f s without a stop; its stop error is not computed",
+                            MAX_LEG_S)
+            self._long_leg = True
             keep_leg = keep
-        for key, frames in self._store.values():
-            limit = keep_leg if key in ("target", "speed") else keep
-            while frames and frames[0][0] < limit:
-                frames.popleft()
+        else:
+            self._long_leg = False
+        if keep - keep_leg > MAX_LEG_S:
+            keep_leg = keep
+        values = {}
+        for key, names in _TRACE_GROUPS.items():
+            times = getattr(tr, names[0])
+            n = int(np.searchsorted(times, keep_leg if key in ("target", "speed") else keep, side="left"))
+            for name in names:
+                values[name] = getattr(tr, name)[n:]
+        self._kept = M.Trace(**values)
 
     def finish(self, now: float, events: Sequence[Event] = ()) -> dict[str, Any]:
         """Fold in the rest and return the metrics as a flat, JSON-friendly dict."""
@@ -898,9 +959,10 @@ def run_bench(scenario: Scenario, out_dir: str | Path | None = None, *,
         monitor = OverrideMonitor(config)
         net.add_tap(stream)
         net.add_tap(monitor)
+        bus_log: BusLogTap | None = None
         if out is not None and write_bus_log:
-            writer = stack.enter_context(CandumpWriter(out / "bus.log"))
-            net.add_tap(BusLogTap(writer))
+            bus_log = BusLogTap(stack.enter_context(atomic_write(out / "bus.log", newline="\n")))
+            net.add_tap(bus_log)
             files["bus.log"] = out / "bus.log"
         node = bench.bridge_node
         events_of = (lambda: list(node.events)) if hasattr(node, "events") else (lambda: [])
@@ -929,6 +991,9 @@ def run_bench(scenario: Scenario, out_dir: str | Path | None = None, *,
                     rss_samples.append((t, peak_rss_kb(), rss_kb()))
         wall = time.perf_counter() - wall0
         cpu = time.process_time() - cpu0
+        for writer in (signals, bus_log):
+            if writer is not None:
+                writer.flush()
         events = events_of()
         metrics = stream.finish(total, events)
         metrics.update({
