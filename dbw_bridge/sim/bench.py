@@ -29,6 +29,7 @@ import math
 import operator
 import resource
 import time
+from array import array
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -520,7 +521,8 @@ class StreamingMetrics:
         self.last_t = 0.0
         self.plot_dt = max(0.02, duration / max(plot_points, 1))
         self._plot_next = 0.0
-        self.plot: dict[str, list[float]] = {k: [] for k in (
+        # float arrays, not lists: 8 bytes a value, at most plot_points values each
+        self.plot: dict[str, array] = {k: array("d") for k in (
             "t", "target", "speed", "upper", "lower", "throttle", "brake", "error")}
         self.buffered_frames_max = 0
         self._kept: M.Trace | None = None
@@ -709,14 +711,10 @@ class StreamingMetrics:
                 upper[n] = seg.max() + M.TOLERANCE_BAND_MPS
                 lower[n] = seg.min() - M.TOLERANCE_BAND_MPS
         p = self.plot
-        p["t"].extend(grid.tolist())
-        p["target"].extend(target.tolist())
-        p["speed"].extend(speed.tolist())
-        p["upper"].extend(upper.tolist())
-        p["lower"].extend(lower.tolist())
-        p["throttle"].extend(held(tr.throttle_t, tr.throttle).tolist())
-        p["brake"].extend(held(tr.brake_t, tr.brake).tolist())
-        p["error"].extend((speed - target).tolist())
+        for key, values in (("t", grid), ("target", target), ("speed", speed), ("upper", upper), ("lower", lower),
+                            ("throttle", held(tr.throttle_t, tr.throttle)), ("brake", held(tr.brake_t, tr.brake)),
+                            ("error", speed - target)):
+            p[key].frombytes(np.ascontiguousarray(values, dtype=float).tobytes())
 
     def _fault_reactions(self, tr: M.Trace, events: Sequence[Event]) -> None:
         for f in self.faults:

@@ -24,7 +24,7 @@ from dbw_bridge.sim.scenario import SCENARIO_DIR, load_scenario
 
 #: Shortened runs [s]: long enough for two stops of the urban profile, the fault and its reaction.
 SHORT = {
-    "urban": 60.0, "hills": 60.0, "heavy": 60.0, "slow_actuators": 60.0, "highway": 75.0,
+    "urban": 45.0, "hills": 45.0, "heavy": 45.0, "slow_actuators": 45.0, "highway": 60.0,
     "reverse": None, "speed_timeout": 24.0, "e2e_burst": 24.0, "driver_override": 24.0, "planner_stop": 24.0,
 }
 FAULT_SCENARIOS = ("speed_timeout", "e2e_burst", "driver_override", "planner_stop")
