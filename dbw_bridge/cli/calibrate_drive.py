@@ -38,7 +38,7 @@ def add_calibrate_drive_subparser(subparsers: argparse._SubParsersAction) -> Non
         "calibrate-drive",
         help="drive the simulated vehicle through a calibration drive and log the bus",
         description="Throttle and brake steps at a ladder of speeds on the simulated reference vehicle "
-                    "(with sensor noise and actuator lags); writes DIR/bus.log (candump -L) for "
+                    "(with sensor noise, sensor and actuator lags); writes DIR/bus.log (candump -L) for "
                     "`dbw-bridge calibrate`.",
     )
     parser.add_argument("--out", default="out/calibration-drive", metavar="DIR",
@@ -51,7 +51,7 @@ def add_calibrate_drive_subparser(subparsers: argparse._SubParsersAction) -> Non
     parser.add_argument("--hold", type=float, metavar="S", help="how long each step is held [s]")
     parser.add_argument("--grade", type=float, default=0.0, help="constant road grade, rise/run (default: 0)")
     parser.add_argument("--seed", type=int, default=0, help="sensor noise seed (default: %(default)s)")
-    parser.add_argument("--no-noise", action="store_true", help="no sensor noise")
+    parser.add_argument("--no-noise", action="store_true", help="no sensor noise and no sensor lag")
     parser.set_defaults(func=_run)
 
 

@@ -31,6 +31,7 @@ from dbw_bridge.codec import DbcCodec
 from dbw_bridge.control.calibration import CalibrationTable
 from dbw_bridge.e2e import E2EStatus
 from dbw_bridge.sim._frames import TxMessage, load_codec, make_receiver
+from dbw_bridge.sim.faults import Delay
 from dbw_bridge.sim.network import SimNetwork, periodic_wakeup
 from dbw_bridge.sim.vehicle import SimVehicle
 from dbw_bridge.sim.vehicle_model import VehicleParams, steady_state_accel
@@ -263,6 +264,8 @@ class CalibrationDriver:
 
 #: Sensor noise of the simulated drive with ``noise=True`` (standard deviations).
 NOISE = {"speed_noise_mps": 0.05, "accel_noise_mps2": 0.15, "pitch_noise_deg": 0.2}
+#: Sensor lag with ``noise=True``: VEHICLE_SPEED_RPT and IMU_RPT reach the bus this much late [s].
+SENSOR_DELAY_S = 0.03
 
 
 @dataclass
@@ -284,11 +287,14 @@ class DriveResult:
 
 def run_calibration_drive(out_log: str | Path, seed: int = 0, noise: bool = True,
                           programme: DriveProgramme | None = None, params: VehicleParams | None = None,
-                          grade: float = 0.0, max_time_s: float = 7200.0) -> DriveResult:
+                          grade: float = 0.0, max_time_s: float = 7200.0,
+                          sensor_delay_s: float | None = None) -> DriveResult:
     """Drive ``programme`` (default :data:`FULL_PROGRAMME`) on the simulated vehicle; log the bus to ``out_log``.
 
     :param seed: seeds the vehicle's sensor noise.
-    :param noise: add :data:`NOISE` to the speed, acceleration and pitch reports.
+    :param noise: add :data:`NOISE` to the speed, acceleration and pitch reports, and
+        delay them by :data:`SENSOR_DELAY_S` (a sensor's filter and the bus).
+    :param sensor_delay_s: the reports' delay [s] (None: as ``noise`` says).
     :param params: the vehicle (default :class:`VehicleParams`).
     :param grade: a constant road grade (rise/run), to exercise the slope correction.
     :param max_time_s: stop the drive here even if unfinished [s].
@@ -310,7 +316,13 @@ def run_calibration_drive(out_log: str | Path, seed: int = 0, noise: bool = True
             count += 1
             write(from_message(msg))
 
-        network = SimNetwork({"dbw": driver, "vehicle": vehicle}, seed=seed, taps=[tap])
+        if sensor_delay_s is None:
+            sensor_delay_s = SENSOR_DELAY_S if noise else 0.0
+        faults = []
+        if sensor_delay_s > 0:
+            ids = [vehicle.codec.message(n).frame_id for n in ("VEHICLE_SPEED_RPT", "IMU_RPT")]
+            faults.append(Delay(frame_ids=ids, sender="vehicle", delay_s=sensor_delay_s))
+        network = SimNetwork({"dbw": driver, "vehicle": vehicle}, faults=faults, seed=seed, taps=[tap])
         t = 0.0
         while not driver.done and t < max_time_s:
             t = min(t + 10.0, max_time_s)

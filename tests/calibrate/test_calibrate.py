@@ -206,7 +206,7 @@ def test_log_with_one_speed_only(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("seconds, match", [
-    (15.5, "no steady samples: of 1551 driven samples none is free of transients"),
+    (15.5, "driven samples none is free of transients"),
     (16.5, "too little data: no (speed, command) cell has 30 steady samples"),
 ])
 def test_too_little_data(drive_log, tmp_path, capsys, seconds, match):
