@@ -11,7 +11,6 @@ import math
 from pathlib import Path
 
 import pytest
-
 import vcan_tools as vt
 
 REPO = Path(__file__).resolve().parents[2]
@@ -142,3 +141,52 @@ def test_json_stats_records(tmp_path) -> None:
     assert [r["time"] for r in vt.json_records(log)] == [1.0, 2.0]
     assert vt.stats_records(log) == [{"time": 2.0, "message": "x", "daemon": {"rx_frames": 5},
                                       "bridge": {"unknown_id": 0}}]
+
+
+def test_hand_written_reports_decode_per_the_dbc() -> None:
+    db = vt.load_dbc(DBC)
+    inputs = vt.DriverInputs(brake_pressed=True, driver_brake_pct=30.0, engage_request=True)
+    frames = {can_id: vt.protect(can_id, body, 5) for can_id, body in vt.report_payloads(0, inputs)}
+    assert sorted(frames) == sorted(vt.VEHICLE_IDS + vt.PLANNER_IDS)
+    assert sorted(can_id for can_id, _ in vt.report_payloads(1, inputs)) == [vt.VEHICLE_SPEED_RPT, vt.IMU_RPT]
+    got = {can_id: db.get_message_by_frame_id(can_id).decode(data, decode_choices=False)
+           for can_id, data in frames.items()}
+    assert got[vt.VEHICLE_SPEED_RPT] == {"VEH_SPEED": 0, "DIRECTION": 0, "SPEED_VALID": 1, "COUNTER": 5,
+                                        "CHECKSUM": frames[vt.VEHICLE_SPEED_RPT][7]}
+    assert got[vt.GEAR_RPT]["GEAR_STATE"] == 3
+    assert (got[vt.IMU_RPT]["PITCH_ANGLE"], got[vt.IMU_RPT]["LONG_ACCEL"], got[vt.IMU_RPT]["IMU_VALID"]) == (0, 0, 1)
+    assert (got[vt.DRIVER_RPT]["BRAKE_PEDAL_DRIVER"], got[vt.DRIVER_RPT]["BRAKE_PRESSED"],
+            got[vt.DRIVER_RPT]["DISENGAGE_BUTTON"]) == (30.0, 1, 0)
+    target = got[vt.LON_TARGET]
+    assert (target["TARGET_SPEED"], target["STOP_DISTANCE"], target["ENGAGE_REQUEST"], target["COUNTER"]) == (
+        0, 655.35, 1, 5)
+    # and the project's own receiver accepts them (the bridge will)
+    from dbw_bridge.e2e import E2EReceiver, E2EStatus, make_scheme
+
+    for can_id, data in frames.items():
+        assert E2EReceiver(make_scheme("crc8_j1850", 8), can_id).check(data) == E2EStatus.OK
+
+
+def test_the_scaled_setup_drives_the_same_profile(tmp_path) -> None:
+    from dbw_bridge.cli import main
+    from dbw_bridge.config import load_config
+
+    config, scenario = vt.scaled_setup(tmp_path, 5.0, REPO, SCENARIO)
+    loaded = load_config(config)
+    assert loaded.cycle_time == pytest.approx(0.05)
+    assert loaded.inputs["speed"].timeout == pytest.approx(0.25)  # 5 periods of the stretched 50 ms
+    assert loaded.inputs["target_speed"].timeout == pytest.approx(0.5)
+    assert loaded.safety.max_speed_jump_accel == 1.0e6
+    out = tmp_path / "bench"
+    assert main(["bench", "--scenario", str(scenario), "--duration", "12", "--out", str(out), "--no-report",
+                 "--progress", "never"]) == 0
+    frames = vt.read_candump(out / "bus.log")
+    period = vt.summary(vt.periods(frames, vt.THROTTLE_CMD))
+    assert period["p50_ms"] == pytest.approx(50.0, abs=0.01)
+    assert vt.summary(vt.periods(frames, vt.VEHICLE_SPEED_RPT))["p50_ms"] == pytest.approx(50.0, abs=0.01)
+    assert vt.summary(vt.periods(frames, vt.LON_TARGET))["p50_ms"] == pytest.approx(100.0, abs=0.01)
+    db = vt.load_dbc(DBC)
+    for can_id in vt.SPEC_IDS:
+        assert vt.e2e_problems(frames, can_id) == []
+    speeds = [s["VEH_SPEED"] / 3.6 for t, s in vt.decode(db, frames, vt.VEHICLE_SPEED_RPT) if 8 < t < 12]
+    assert min(speeds) > 5.5 and max(speeds) < 6.5

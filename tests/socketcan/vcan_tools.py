@@ -10,6 +10,7 @@ host (no vcan needed); ``test_daemon_vcan.py`` uses them inside the VM.
 from __future__ import annotations
 
 import bisect
+import itertools
 import json
 import math
 import re
@@ -221,7 +222,17 @@ def load_dbc(path: Path):
 def decode(db, frames: Iterable[Frame], can_id: int) -> list[tuple[float, dict]]:
     """``(t, signals)`` of one id's frames, decoded by cantools (raw enum numbers)."""
     message = db.get_message_by_frame_id(can_id)
-    return [(f.t, message.decode(f.data, decode_choices=False)) for f in std(frames, can_id)]
+    memo = _DECODED.setdefault(id(message), {})
+    out = []
+    for f in std(frames, can_id):
+        signals = memo.get(f.data)
+        if signals is None:
+            signals = memo[f.data] = message.decode(f.data, decode_choices=False)
+        out.append((f.t, signals))
+    return out
+
+
+_DECODED: dict[int, dict[bytes, dict]] = {}  # payloads repeat a lot (standstill, cruise): decode each once
 
 
 def state_at(statuses: Sequence[tuple[float, dict]], t: float,
@@ -290,7 +301,7 @@ def summary(values: Sequence[float]) -> dict[str, float]:
 def periods(frames: Sequence[Frame], can_id: int, t0: float = -math.inf, t1: float = math.inf) -> list[float]:
     """Intervals between consecutive frames of ``can_id`` within [t0, t1] [s]."""
     ts = [f.t for f in std(frames, can_id) if t0 <= f.t <= t1]
-    return [b - a for a, b in zip(ts, ts[1:])]
+    return [b - a for a, b in itertools.pairwise(ts)]
 
 
 def input_age(frames: Sequence[Frame], input_id: int, output_id: int,
@@ -353,3 +364,84 @@ def json_records(path: Path) -> list[dict]:
 def stats_records(path: Path) -> list[dict]:
     """The statistics records (those carrying ``daemon`` and ``bridge`` counters), oldest first."""
     return [r for r in json_records(path) if isinstance(r.get("daemon"), dict) and isinstance(r.get("bridge"), dict)]
+
+
+# --------------------------------------------------------------------- time base
+
+def scaled_setup(directory: Path, scale: float, repo: Path, scenario: Path) -> tuple[Path, Path]:
+    """The reference config and ``scenario`` with every period ``scale`` times longer, in ``directory``.
+
+    The bridge's ``cycle_time`` (10 ms), its input timeouts (5 report periods),
+    the simulated vehicle's report period and command timeout (100 ms) and
+    the planner's period all stretch by ``scale``; everything else (DBC, ids,
+    E2E, calibration, the profile in wall-clock seconds) stays. Under software
+    emulation a 100 Hz daemon alone takes about 60 % of the VM's one CPU, so
+    the module runs the loop ``scale`` times slower (see docs/socketcan-vm.md).
+    Returns ``(config, scenario)``.
+    """
+    import yaml
+
+    directory = Path(directory)
+    config_src = repo / "configs" / "reference.yaml"
+    config = yaml.safe_load(config_src.read_text())
+    config["dbc"] = str((config_src.parent / config["dbc"]).resolve())
+    config["calibration"] = str((config_src.parent / config["calibration"]).resolve())
+    config["cycle_time"] = round(config["cycle_time"] * scale, 6)
+    safety = dict(config.get("safety") or {})
+    safety["input_timeout_periods"] = 5.0 * scale  # of the DBC's GenMsgCycleTime: 5 of the stretched periods
+    safety["target_timeout_periods"] = 5.0 * scale
+    # The speed-jump plausibility check divides by the gap between the daemon's receive times of two
+    # reports; under emulation its receive thread often reads two queued reports back to back (gap
+    # ~0), so a normal acceleration looks like a jump and the bridge goes SAFE_STOP at random. Off
+    # here (reported; see docs/socketcan-vm.md, "Daemon on vcan: measured").
+    safety["max_speed_jump_accel"] = 1.0e6
+    config["safety"] = safety
+    spec_periods = {"THROTTLE_CMD": 0.01, "BRAKE_CMD": 0.01, "DBW_STATUS": 0.02}
+    for output in config["outputs"].values():
+        output["period"] = round(spec_periods[output["message"]] * scale, 6)
+    config_path = directory / "reference-scaled.yaml"
+    config_path.write_text(yaml.safe_dump(config, sort_keys=False))
+
+    document = yaml.safe_load(Path(scenario).read_text())
+    document["config"] = str(config_path)
+    document["profile"] = str((Path(scenario).parent / document["profile"]).resolve())
+    vehicle = dict(document.get("vehicle") or {})
+    vehicle["params"] = {**dict(vehicle.get("params") or {}), "period_s": 0.01 * scale,
+                         "command_timeout_s": 0.1 * scale}
+    document["vehicle"] = vehicle
+    planner = dict(document.get("planner") or {})
+    planner["params"] = {**dict(planner.get("params") or {}), "period_s": 0.02 * scale}
+    document["planner"] = planner
+    scenario_path = directory / Path(scenario).name
+    scenario_path.write_text(yaml.safe_dump(document, sort_keys=False))
+    return config_path, scenario_path
+
+
+# --------------------------------------------------------------------- a scripted vehicle, by hand
+
+@dataclass
+class DriverInputs:
+    """What the hand-written vehicle and planner of the tests report (standstill in DRIVE)."""
+
+    brake_pressed: bool = False
+    driver_brake_pct: float = 0.0
+    engage_request: bool = False
+
+
+def report_payloads(k: int, inputs: DriverInputs) -> list[tuple[int, bytes]]:
+    """``(id, bytes 0..6)`` of the reports due in cycle ``k`` (the 10 ms ones every cycle, the
+    20 ms ones every other), encoded by hand from the spec: standstill, valid, DRIVE, level,
+    target 0 m/s with no stop ahead. COUNTER and CHECKSUM are added by :func:`protect`."""
+    frames = [
+        (VEHICLE_SPEED_RPT, bytes([0, 0, 0x04, 0, 0, 0, 0])),  # VEH_SPEED 0, STANDSTILL, SPEED_VALID
+        (IMU_RPT, bytes([0, 0, 0, 0, 0x01, 0, 0])),  # pitch 0, accel 0, IMU_VALID
+    ]
+    if k % 2 == 0:
+        brake = max(0, min(200, round(inputs.driver_brake_pct * 2)))
+        frames += [
+            (GEAR_RPT, bytes([3, 0, 0, 0, 0, 0, 0])),  # DRIVE
+            (DRIVER_RPT, bytes([brake, 0, int(inputs.brake_pressed), 0, 0, 0, 0])),
+            # TARGET_SPEED 0, TARGET_ACCEL 0, STOP_DISTANCE 655.35 (none), ENGAGE_REQUEST bit 52
+            (LON_TARGET, bytes([0, 0, 0, 0, 0xFF, 0xFF, 0x10 if inputs.engage_request else 0])),
+        ]
+    return frames
