@@ -12,6 +12,8 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from dbw_bridge.calibrate.conf import CalibrationConf
+from dbw_bridge.control.conf import LonControllerConf
 from dbw_bridge.params import markdown_table
 from dbw_bridge.safety_conf import SafetyConf
 
@@ -20,6 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: (file, block name) -> function producing the block's content.
 BLOCKS: dict[tuple[str, str], Callable[[], str]] = {
     ("README.md", "safety-table"): lambda: markdown_table(SafetyConf),
+    ("docs/calibration.md", "calibration-params"): lambda: markdown_table(CalibrationConf),
 }
 
 

@@ -32,7 +32,7 @@ EXIT_OK = 0
 EXIT_NO_BUS = 3
 
 #: ``"package.module:add_function"`` of each ``sim`` sub-command, in ``--help`` order.
-SIM_SUBCOMMANDS: tuple[str, ...] = ()
+SIM_SUBCOMMANDS: tuple[str, ...] = ("dbw_bridge.cli.calibrate_drive:add_calibrate_drive_subparser",)
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
