@@ -820,7 +820,8 @@ def _write_report(loop: _ReplayLoop, path: Path) -> Path | None:
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(11, 10), constrained_layout=True,
                              gridspec_kw={"height_ratios": [3, 3, 1.5, 2.5]})
     axes[0].plot(t, [p[1] for p in points], label="speed (measured)", lw=1)
-    axes[0].plot(t, [p[2] for p in points], label="target speed", lw=1, ls="--")
+    if "target_speed" in loop.config.inputs:
+        axes[0].plot(t, [p[2] for p in points], label="target speed", lw=1, ls="--")
     axes[0].set_ylabel("speed [m/s]")
     axes[0].legend(loc="upper right")
     axes[1].plot(t, [p[3] for p in points], label="throttle", lw=1, color="tab:green")
