@@ -25,7 +25,7 @@ inputs:
   gear:
     message: GEAR_PACKET
     signal: GEAR
-    timeout: 0.5            # [s]
+    timeout: 1.5            # [s] GEAR_PACKET comes irregularly (gaps up to 1.03 s in the comma2k19 log)
     values: {D: drive, S: drive, N: neutral, R: reverse, P: park}
   long_accel:
     message: KINEMATICS

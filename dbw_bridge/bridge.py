@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 from collections import Counter, deque
+from collections.abc import Mapping
+from types import MappingProxyType
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -176,6 +178,7 @@ class Bridge:
         self._guarded = {fid for fid, rx in self._rx.items() if any(self._is_required(r.role) for r in rx.readings)}
         # role state
         self._value: dict[str, Any] = {}
+        self._last_values = MappingProxyType(self._value)
         self._stamp: dict[str, float] = {role: _NEVER for role in config.inputs}
         self._plausible: dict[str, bool] = {role: True for role in config.inputs}
         self._timeouts = {role: cfg.timeout for role, cfg in config.inputs.items()}
@@ -546,6 +549,11 @@ class Bridge:
         events = list(self._events)
         self._events.clear()
         return events
+
+    @property
+    def last_values(self) -> Mapping[str, Any]:
+        """The last decoded value of every role seen so far, fresh or not (a read-only view)."""
+        return self._last_values
 
     def role_value(self, role: str, now: float) -> Any:
         """The role's last value if it is fresh and plausible, else None (for status and logs)."""

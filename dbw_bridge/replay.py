@@ -576,7 +576,7 @@ class _ReplayLoop(_Loop):
 
     def _row_maker(self) -> Callable[[CycleRecord], str]:
         """One ``%``-format per row, floats as ``%.9g`` (precomputed: formatting is the cost)."""
-        values = self.bridge._value  # the last decoded value of each role (read only)
+        values = self.bridge.last_values
         roles = self._roles
         all_roles = itemgetter(*roles) if len(roles) > 1 else (lambda v: (v[roles[0]],))
         role_fmts = [(r, _role_format(self.config.inputs[r])) for r in roles]
