@@ -139,11 +139,13 @@ def write_report(result: BenchResult, path: str | Path) -> Path | None:
                       ha="right" if right else "left", va="top", xytext=(-4 if right else 4, 0),
                       textcoords="offset points",
                       bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "edgecolor": "none", "alpha": 0.8})
-    flags_seen = sorted({f for _, f in p.get("flag_changes", []) if f})
+    engaged_at = m.get("engaged_at")
+    flags_seen = sorted({f for t_f, f in p.get("flag_changes", [])
+                         if f and (engaged_at is None or t_f >= engaged_at)})
     if flags_seen:
         names = sorted({n for f in flags_seen for n in _flag_names(f).split(", ") if n})
-        ax_s.text(1.0, 1.15, "fault flags raised: " + ", ".join(names), transform=ax_s.transAxes, ha="right",
-                  va="bottom", fontsize=8, color="#a50f15")
+        ax_s.text(1.0, 1.15, "fault flags raised after engagement: " + ", ".join(names), transform=ax_s.transAxes,
+                  ha="right", va="bottom", fontsize=8, color="#a50f15")
 
     ax_v.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=5, fontsize=9, frameon=False)
     ax_s.set_xlim(0, end * scale)
