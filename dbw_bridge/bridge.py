@@ -20,8 +20,8 @@ from __future__ import annotations
 import math
 from collections import Counter, deque
 from collections.abc import Mapping
-from types import MappingProxyType
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 import can
@@ -29,9 +29,18 @@ import can
 from dbw_bridge.config import BridgeConfig, OutputConfig
 from dbw_bridge.control.longitudinal import LonController
 from dbw_bridge.control.types import Direction, Gear, LonCommand, LonState, LonTarget
-from dbw_bridge.e2e import E2ESender, E2EStatus, make_scheme
+from dbw_bridge.e2e import E2EStatus
 from dbw_bridge.inputs import build_rx_messages
-from dbw_bridge.safety import ROLE_TIMEOUT_FLAG, Conditions, DbwState, Envelope, Fault, PedalCommand, next_state
+from dbw_bridge.safety import (
+    ROLE_TIMEOUT_FLAG,
+    Conditions,
+    DbwState,
+    Envelope,
+    Fault,
+    PedalCommand,
+    next_state,
+)
+from dbw_bridge.txframe import ProtectedTx
 
 _GEARS = {g.name.lower(): g for g in Gear}
 _NEVER = -math.inf
@@ -106,44 +115,24 @@ class CycleRecord:
 
 
 class _Tx:
-    """One output message: its template values, E2E sender and schedule."""
+    """One output role: which signal carries each field, clamped into range, and its schedule."""
 
-    __slots__ = ("cfg", "encode", "every", "extended", "fields", "limits", "sender", "template")
+    __slots__ = ("every", "fields", "tx", "_clamps")
 
     def __init__(self, config: BridgeConfig, cfg: OutputConfig) -> None:
-        layout = config.codec.message(cfg.message)
         message_cfg = config.messages[cfg.message]
-        self.cfg = cfg
-        self.encode = config.codec.encoder(cfg.message)
-        self.sender = E2ESender(make_scheme(message_cfg.e2e, layout.length, **message_cfg.e2e_options), layout.frame_id)
+        self.tx = ProtectedTx(config.codec, cfg.message, message_cfg.e2e, message_cfg.e2e_options)
         self.every = max(1, round(cfg.period / config.cycle_time))
-        self.extended = layout.is_extended_frame
-        self.template: dict[str, float] = {}
-        self.limits: dict[str, tuple[float, float]] = {}
-        for s in layout.signals:
-            lo = s.minimum if s.minimum is not None else -math.inf
-            hi = s.maximum if s.maximum is not None else math.inf
-            if hi <= lo:
-                lo, hi = -math.inf, math.inf
-            self.template[s.name] = min(max(0.0, lo), hi) if s.choices is None else (0 if lo <= 0 <= hi else lo)
-            self.limits[s.name] = (lo, hi)
         self.fields = dict(cfg.signals)
+        self._clamps = {name: (signal, *self.tx.limits[signal]) for name, signal in self.fields.items()}
 
     def frame(self, values: dict[str, float], now: float) -> can.Message:
-        payload = dict(self.template)
+        """The protected frame carrying ``values`` (field -> value), each clamped to its signal's range."""
+        target = self.tx.values
         for name, value in values.items():
-            signal = self.fields[name]
-            lo, hi = self.limits[signal]
-            payload[signal] = min(max(value, lo), hi)
-        data = self.sender.protect(self.encode(payload))
-        return can.Message(
-            timestamp=now,
-            arbitration_id=self.cfg.frame_id,
-            is_extended_id=self.extended,
-            data=data,
-            dlc=len(data),
-            is_rx=False,
-        )
+            signal, lo, hi = self._clamps[name]
+            target[signal] = min(max(value, lo), hi)
+        return self.tx.frame(now)
 
 
 class Bridge:
