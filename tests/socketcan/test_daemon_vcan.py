@@ -128,8 +128,9 @@ class Rig:
     # --- the recording
 
     def wait(self, predicate: Callable[[vt.Frame], bool], what: str, after: float,
-             timeout: float = 10.0) -> vt.Frame:
-        """The first recorded frame at or after ``after`` that satisfies ``predicate``."""
+             timeout: float = 10.0, sender: str | None = None) -> vt.Frame:
+        """The first recorded frame at or after ``after`` that satisfies ``predicate``
+        (fails at once if the process ``sender`` exits meanwhile)."""
         deadline = time.monotonic() + timeout
         index = None
         while True:
@@ -142,6 +143,8 @@ class Rig:
                 index += 1
                 if predicate(frame):
                     return frame
+            if sender is not None:
+                self.alive(sender)
             if time.monotonic() > deadline:
                 last = next((f for f in reversed(frames) if _state(f)), None)
                 seen = f"last DBW_STATUS {_state(last)} flags {_fault_flags(last):#x} at {last.t:.3f}" if last else \
@@ -242,14 +245,14 @@ def rig(vcan: str, tmp_path_factory) -> Iterator[Rig]:
         t = time.time()
         rig.start("daemon", "dbw-bridge", "run", "--config", str(config), "--interface", "socketcan",
                   "--channel", vcan, "--log-format", "json", "--stats-interval", "1", "--status", "never")
-        rig.wait(_is(vt.DBW_STATUS), "DBW_STATUS from the daemon", t, timeout=START_TIMEOUT)
+        rig.wait(_is(vt.DBW_STATUS), "DBW_STATUS from the daemon", t, timeout=START_TIMEOUT, sender="daemon")
         rig.marks["daemon_up"] = time.time()
         rig.results["daemon_start_s"] = round(time.monotonic() - started, 1)
         t = time.time()
         rig.start("sim", "dbw-bridge", "sim", "--interface", "socketcan", "--channel", vcan, "--planner",
                   "--scenario", str(scenario))
         rig.marks["sim_start"] = rig.wait(_is(vt.LON_TARGET), "LON_TARGET from the sim", t,
-                                          timeout=START_TIMEOUT).t
+                                          timeout=START_TIMEOUT, sender="sim").t
         rig.results["sim_start_s"] = round(time.time() - t, 1)
         rig.marks["engaged"] = rig.wait(_status_is("ENGAGED"), "ENGAGED", rig.marks["sim_start"], timeout=20).t
         yield rig
@@ -395,7 +398,7 @@ def test_the_drive_tracks_the_profile(rig: Rig) -> None:
         pytest.fail(f"dbw-bridge sim still running {SIM_SECONDS + 60:.0f} s after it started")
     rig.marks["sim_end"] = time.time()
     assert rc == 0, rig.log_text("sim")[-3000:]
-    frames = rig.frames(rig.marks["sim_start"], rig.marks["sim_end"])
+    frames = rig.without_injected(rig.frames(rig.marks["sim_start"], rig.marks["sim_end"]))
     statuses = vt.decode(rig.db, frames, vt.DBW_STATUS)
     states = [(t, vt.STATES[int(s["DBW_STATE"])]) for t, s in statuses]
     engaged = rig.marks["engaged"]
@@ -460,7 +463,7 @@ def _latency(rig: Rig, frames: list[vt.Frame], cause: Callable[[vt.Frame], bool]
 def test_command_timing_on_a_real_socket(rig: Rig, capsys) -> None:
     assert "disengaged" in rig.marks, "needs the drive"
     t0, t1 = rig.marks["engaged"], rig.marks["disengaged"]
-    frames = rig.frames(rig.marks["sim_start"], rig.marks["sim_end"])
+    frames = rig.without_injected(rig.frames(rig.marks["sim_start"], rig.marks["sim_end"]))
     period = vt.summary(vt.periods(frames, vt.THROTTLE_CMD, t0, t1))
     status = vt.summary(vt.periods(frames, vt.DBW_STATUS, t0, t1))
     age = vt.summary(vt.input_age(frames, vt.VEHICLE_SPEED_RPT, vt.THROTTLE_CMD, t0, t1))
