@@ -22,10 +22,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from dbw_bridge.sim.bench import BenchResult, run_bench  # noqa: E402
-from dbw_bridge.sim.planner import load_profile  # noqa: E402
-from dbw_bridge.sim.profile import SpeedProfile  # noqa: E402
-from dbw_bridge.sim.scenario import SCENARIO_DIR, load_scenario  # noqa: E402
+from dbw_bridge.sim.bench import BenchResult, run_bench
+from dbw_bridge.sim.planner import load_profile
+from dbw_bridge.sim.profile import SpeedProfile
+from dbw_bridge.sim.scenario import SCENARIO_DIR, load_scenario
 
 log = logging.getLogger("bench_sim")
 
@@ -151,7 +151,7 @@ def long_drive(args: argparse.Namespace) -> int:
 
     def progress(now: float, total: float) -> None:
         if samples and int(now) % 1800 < 5:
-            t, hwm, rss = samples[-1]
+            _, hwm, rss = samples[-1]
             print(f"  {now / 3600:5.2f} h simulated, {time.perf_counter() - started:6.0f} s wall: "
                   f"peak RSS {hwm / 1024:6.1f} MiB, RSS {rss / 1024:6.1f} MiB", flush=True)
 
@@ -159,7 +159,7 @@ def long_drive(args: argparse.Namespace) -> int:
                        signals_every=args.signals_every, write_report=not args.no_report, rss_samples=samples)
     m = result.metrics
     rows = [("simulated [h]", "peak RSS [MiB]", "RSS [MiB]")]
-    marks = [h * 3600.0 for h in range(0, int(args.hours) + 1)] + [seconds]
+    marks = [h * 3600.0 for h in range(int(args.hours) + 1)] + [seconds]
     for mark in marks:
         sample = min(samples, key=lambda s: abs(s[0] - max(mark, samples[0][0])))
         rows.append((f"{sample[0] / 3600:.2f}", f"{sample[1] / 1024:.1f}", f"{sample[2] / 1024:.1f}"))

@@ -67,7 +67,7 @@ class ProgressBar:
         if total < self.min_total_s:
             return
         frac = min(max(now / total, 0.0), 1.0) if total > 0 else 1.0
-        filled = int(round(frac * self.width))
+        filled = round(frac * self.width)
         wall = time.perf_counter() - self.started
         rtf = now / wall if wall > 0 else 0.0
         self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {frac * 100:5.1f}%  "
@@ -82,9 +82,10 @@ def format_summary(result: BenchResult) -> str:
     m = result.metrics
     rows = [("metric", "value", "goal", "")] + summary_rows(result)
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
-    lines = [f"bench {result.scenario.name}: {m['profile']}, {m['duration_s']:.0f} s simulated in "
-             f"{m['wall_s']:.1f} s ({m['real_time_factor']:.0f}x real time), {m['frames']} frames, "
-             f"bus load {m['bus_load'] * 100:.1f} %"]
+    header = (f"bench {result.scenario.name}: {m['profile']}, {m['duration_s']:.0f} s simulated in "
+              f"{m['wall_s']:.1f} s ({m['real_time_factor']:.0f}x real time), {m['frames']} frames, "
+              f"bus load {m['bus_load'] * 100:.1f} %")
+    lines = [header]
     for i, r in enumerate(rows):
         lines.append("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
         if i == 0:

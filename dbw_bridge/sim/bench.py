@@ -21,7 +21,6 @@ chunked numbers equal :func:`~dbw_bridge.sim.metrics.summarize` on a whole trace
 from __future__ import annotations
 
 import contextlib
-import csv
 import inspect
 import json
 import logging
@@ -31,7 +30,7 @@ import resource
 import time
 from array import array
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import IO, Any
@@ -43,7 +42,7 @@ from dbw_bridge.bridge import Bridge, Event
 from dbw_bridge.canlog import CandumpWriter, Frame
 from dbw_bridge.codec import DbcCodec
 from dbw_bridge.config import BridgeConfig, load_config
-from dbw_bridge.errors import ConfigError
+from dbw_bridge.errors import ConfigError, DecodeError
 from dbw_bridge.fileio import atomic_write
 from dbw_bridge.safety import DbwState
 from dbw_bridge.sim import metrics as M
@@ -418,7 +417,7 @@ class OverrideMonitor:
             return
         try:
             v = decode(msg.data)
-        except Exception:  # a corrupted frame can still decode; a short one cannot
+        except DecodeError:  # a corrupted frame still decodes; a short one does not
             return
         if name == "DBW_STATUS":
             state = int(v["DBW_STATE"])
@@ -794,7 +793,7 @@ class StreamingMetrics:
         for f in self.faults:
             cycles = None
             if f.detect_to_throttle_zero is not None:
-                cycles = int(round(f.detect_to_throttle_zero / self.cycle_time))
+                cycles = round(f.detect_to_throttle_zero / self.cycle_time)
             reactions.append({
                 "fault_time": f.onset,
                 "detection_time": f.detection,
@@ -963,7 +962,7 @@ def run_bench(scenario: Scenario, out_dir: str | Path | None = None, *,
             net.add_tap(bus_log)
             files["bus.log"] = out / "bus.log"
         node = bench.bridge_node
-        events_of = (lambda: list(node.events)) if hasattr(node, "events") else (lambda: [])
+        events_of = (lambda: list(node.events)) if hasattr(node, "events") else (list)
         total = bench.duration
         bits = 0
         wall0, cpu0 = time.perf_counter(), time.process_time()

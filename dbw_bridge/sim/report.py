@@ -108,7 +108,7 @@ def write_report(result: BenchResult, path: str | Path) -> Path | None:
     seen: dict[int, None] = {}
     for i, (t0, state) in enumerate(changes):
         t1 = changes[i + 1][0] if i + 1 < len(changes) else end
-        name, colour = STATE_COLOURS.get(state, (str(state), "#000000"))
+        _, colour = STATE_COLOURS.get(state, (str(state), "#000000"))
         ax_s.broken_barh([(t0 * scale, max(t1 - t0, 0.0) * scale)], (0, 1), facecolors=colour)
         seen[state] = None
     ax_s.set_yticks([])

@@ -23,6 +23,7 @@ Example (see ``configs/scenarios/`` for the shipped ones and ``docs/bench.md``):
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -40,8 +41,8 @@ __all__ = [
     "DEFAULT_BRIDGE",
     "DEFAULT_PLANNER",
     "DEFAULT_VEHICLE",
-    "Expect",
     "FAULT_KINDS",
+    "Expect",
     "FaultSpec",
     "NodeSpec",
     "Scenario",
@@ -101,7 +102,7 @@ class VehicleOverrides:
             raise ValueError(f"grade: expected a number, 'profile' or [[position_m, grade], ...], got {self.grade!r}")
         if isinstance(self.grade, tuple):
             xs = [x for x, _ in self.grade]
-            if not xs or any(b <= a for a, b in zip(xs, xs[1:])):
+            if not xs or any(b <= a for a, b in itertools.pairwise(xs)):
                 raise ValueError("grade: knot positions must increase strictly")
 
     @property

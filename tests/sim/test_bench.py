@@ -4,6 +4,7 @@ and the ``bench`` and ``sim`` commands."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import sys
@@ -12,7 +13,6 @@ import time
 from pathlib import Path
 
 import can
-import numpy as np
 import pytest
 
 from dbw_bridge.canlog import CandumpReader
@@ -261,7 +261,7 @@ def test_cli_sim_on_the_virtual_bus(capsys) -> None:
     scheme = make_scheme("crc8_j1850", 8)
     assert all(scheme.check(m.arbitration_id, m.data) == E2EStatus.OK for m in received)
     counters = [scheme.counter(m.data) for m in speed]
-    assert all((b - a) % 16 == 1 for a, b in zip(counters, counters[1:]))
+    assert all((b - a) % 16 == 1 for a, b in itertools.pairwise(counters))
     assert codec.decode(0x300, received[[m.arbitration_id for m in received].index(0x300)].data)["TARGET_SPEED"] == 0
 
 

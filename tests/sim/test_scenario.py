@@ -103,8 +103,8 @@ expect: {rmse_kmh_max: 0.5, band_violations_max: 0, final_state: SAFE_STOP}
     ("expect: {rmse_max: 1}\n", r"s\.yaml: expect\.rmse_max: unknown key"),
     ("expect: {final_state: PARKED}\n", r"final_state"),
     ("faults: [{kind: explode}]\n", r"faults\[0\]\.kind: expected one of drop, delay"),
-    ("faults: [{kind: drop, probabilty: 0.5}]\n", r"faults\[0\]\.probabilty: unknown key for kind drop "
-                                                   r"\(did you mean 'probability'\?\)"),
+    ("faults: [{kind: drop, probabilty: 0.5}]\n",
+     r"faults\[0\]\.probabilty: unknown key for kind drop \(did you mean 'probability'\?\)"),
     ("faults: [{kind: drop, probability: 2}]\n", r"faults\[0\]: Drop: probability must be in 0..1"),
     ("faults: [{kind: delay, message: 5}]\n", r"faults\[0\]\.message: expected a message name"),
     ("driver: [{start: 1, end: 2, brake: 10}]\n", r"driver\[0\]\.brake: unknown key \(did you mean 'brake_pct'\?\)"),
