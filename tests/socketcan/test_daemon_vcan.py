@@ -47,7 +47,6 @@ import vcan_tools as vt
 pytestmark = pytest.mark.socketcan
 
 REPO = Path(__file__).resolve().parents[2]
-CONFIG = REPO / "configs" / "reference.yaml"
 DBC = REPO / "dbc" / "dbw_reference.dbc"
 SCENARIO = Path(__file__).parent / "data" / "vcan_drive.yaml"
 #: Every period of the setup (the bridge's 10 ms cycle and its input timeouts, the vehicle's
@@ -60,7 +59,7 @@ SIM_SECONDS = 37.0  # the scenario's duration
 ENGAGED_SECONDS = 34.0  # engage_at 1 s, the planner drops ENGAGE_REQUEST at 35 s
 CRUISE = (10.0, 25.0)  # [s] after the engagement: the profile holds 6 m/s
 CRUISE_SPEED = 6.0
-START_TIMEOUT = 90.0  # [s] a dbw-bridge process under emulation (5-16 s measured, 12 s cold)
+START_TIMEOUT = 90.0  # [s] a dbw-bridge process under emulation: 6-36 s measured
 STATE_CODE = {name: code for code, name in vt.STATES.items()}
 INPUT_IDS = vt.VEHICLE_IDS + vt.PLANNER_IDS
 PROBE_ID = 0x7FF
@@ -454,7 +453,7 @@ def test_the_recorded_frames_decode_per_the_spec(rig: Rig) -> None:
     assert max(_pct(f) for f in thr) > 5.0, "the bridge never pressed the throttle"
 
 
-def _latency(rig: Rig, frames: list[vt.Frame], cause: Callable[[vt.Frame], bool],
+def _latency(frames: list[vt.Frame], cause: Callable[[vt.Frame], bool],
              effect: Callable[[vt.Frame], bool], after: float) -> float | None:
     found = vt.reaction(frames, cause, effect, after=after)
     return None if found is None else round(found[1] * 1e3, 2)
@@ -467,9 +466,9 @@ def test_command_timing_on_a_real_socket(rig: Rig, capsys) -> None:
     period = vt.summary(vt.periods(frames, vt.THROTTLE_CMD, t0, t1))
     status = vt.summary(vt.periods(frames, vt.DBW_STATUS, t0, t1))
     age = vt.summary(vt.input_age(frames, vt.VEHICLE_SPEED_RPT, vt.THROTTLE_CMD, t0, t1))
-    engage = _latency(rig, frames, lambda f: _is(vt.LON_TARGET)(f) and f.data[6] & 0x10,
+    engage = _latency(frames, lambda f: _is(vt.LON_TARGET)(f) and f.data[6] & 0x10,
                       lambda f: _is(vt.THROTTLE_CMD)(f) and _enable(f), rig.marks["sim_start"])
-    disengage = _latency(rig, frames, lambda f: _is(vt.LON_TARGET)(f) and not f.data[6] & 0x10,
+    disengage = _latency(frames, lambda f: _is(vt.LON_TARGET)(f) and not f.data[6] & 0x10,
                          lambda f: _is(vt.THROTTLE_CMD)(f) and not _enable(f), t0 + 5)
     stats = rig.stats_before(t1)
     rig.results["drive_timing"] = {
@@ -619,7 +618,7 @@ def test_link_down_and_up_while_engaged(rig: Rig, vehicle) -> None:
     t = time.time()
     vehicle.inputs.brake_pressed, vehicle.inputs.driver_brake_pct = True, 30.0
     off = rig.wait(_status_is("OFF"), "OFF after the driver's brake", t)
-    override = _latency(rig, rig.frames(t - 0.1), lambda f: _is(vt.DRIVER_RPT)(f) and f.data[2] & 0x01,
+    override = _latency(rig.frames(t - 0.1), lambda f: _is(vt.DRIVER_RPT)(f) and f.data[2] & 0x01,
                         lambda f: _is(vt.BRAKE_CMD)(f) and not _enable(f), t)
     vehicle.inputs.brake_pressed, vehicle.inputs.driver_brake_pct = False, 0.0
     vehicle.inputs.engage_request = False
