@@ -404,7 +404,8 @@ def test_the_drive_tracks_the_profile(rig: Rig) -> None:
     left = next(((t, s) for t, s in states if t > engaged and s != "ENGAGED"), None)
     assert left is not None, "still ENGAGED at the end of the drive"
     rig.marks["disengaged"] = left[0]
-    assert left[1] == "OFF", f"left ENGAGED for {left[1]} after {left[0] - engaged:.2f} s"
+    # ENGAGED -> OFF -> READY one cycle later: DBW_STATUS (every other cycle) may show either
+    assert left[1] in ("OFF", "READY"), f"left ENGAGED for {left[1]} after {left[0] - engaged:.2f} s"
     assert abs(left[0] - engaged - ENGAGED_SECONDS) < 2.0, f"engaged for {left[0] - engaged:.2f} s"
     assert not [s for _, s in states if s in ("SAFE_STOP", "FAULT")]
     targets = [(t, s["TARGET_SPEED"]) for t, s in vt.decode(rig.db, frames, vt.LON_TARGET)]
