@@ -164,6 +164,9 @@ class Bridge:
                 self._extended[fid], self._lengths[fid], rx.receiver.check, self._decoders[fid], tuple(readings), rx.name
             )
         self._max_speed_step = config.safety.max_speed_jump_accel
+        speed_cfg = config.inputs.get("speed")
+        speed_period = config.messages[speed_cfg.message].period if speed_cfg is not None else None
+        self._speed_period = speed_period if speed_period is not None else config.cycle_time
         self._guarded = {fid for fid, rx in self._rx.items() if any(self._is_required(r.role) for r in rx.readings)}
         # role state
         self._value: dict[str, Any] = {}
@@ -242,8 +245,11 @@ class Bridge:
                     # a jump is judged against the last plausible sample; after an
                     # implausible one the check restarts from the next in-range sample
                     last_t = stamp["speed"]
-                    if now > last_t > _NEVER:
-                        plausible = abs(v - value["speed"]) <= self._max_speed_step * (now - last_t)
+                    # over at least the report's nominal period: two queued reports
+                    # read back to back are not a jump
+                    if last_t > _NEVER:
+                        elapsed = max(now - last_t, self._speed_period)
+                        plausible = abs(v - value["speed"]) <= self._max_speed_step * elapsed
             plausible_of[role] = plausible
             value[role] = v
             stamp[role] = now

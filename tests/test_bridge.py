@@ -484,3 +484,17 @@ def test_gear_mismatch_blocks_ready_even_at_standstill(config):
     h.run(0.3)
     assert bridge_state(h) == OFF
     assert h.bridge.last_cycle.faults & Fault.GEAR_MISMATCH
+
+
+def test_speed_reports_read_back_to_back_are_not_a_jump(config):
+    """Two queued reports read 0.1 ms apart: the change is judged over the 10 ms report period."""
+    h = engaged(config)
+    bridge = h.bridge
+    t = h.t + 0.01
+    for k, kmh in enumerate((18.1, 18.2)):  # +0.1 km/h each: 2.8 m/s^2 over 10 ms
+        h.inputs.VEH_SPEED = kmh
+        bridge.on_frame(h.frame("VEHICLE_SPEED_RPT"), t + k * 0.0001)
+    assert bridge.role_value("speed", t + 0.0001) == pytest.approx(18.2 / 3.6)
+    h.tick += 1
+    h.run(0.02)
+    assert bridge_state(h) == ENGAGED

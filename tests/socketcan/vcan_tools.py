@@ -390,10 +390,9 @@ def scaled_setup(directory: Path, scale: float, repo: Path, scenario: Path) -> t
     safety = dict(config.get("safety") or {})
     safety["input_timeout_periods"] = 5.0 * scale  # of the DBC's GenMsgCycleTime: 5 of the stretched periods
     safety["target_timeout_periods"] = 5.0 * scale
-    # The speed-jump plausibility check divides by the gap between the daemon's receive times of two
-    # reports; under emulation its receive thread often reads two queued reports back to back (gap
-    # ~0), so a normal acceleration looks like a jump and the bridge goes SAFE_STOP at random. Off
-    # here (reported; see docs/socketcan-vm.md, "Daemon on vcan: measured").
+    # The speed-jump check judges a change over at least the report period the DBC gives (10 ms);
+    # here reports come every 50 ms, so two read back to back would look like a jump. Off in the
+    # scaled setup only (docs/socketcan-vm.md, "Daemon on vcan: measured").
     safety["max_speed_jump_accel"] = 1.0e6
     config["safety"] = safety
     spec_periods = {"THROTTLE_CMD": 0.01, "BRAKE_CMD": 0.01, "DBW_STATUS": 0.02}
