@@ -62,7 +62,7 @@ outputs:
   brake:    {message: BRAKE_CMD, command: BRAKE_PEDAL_CMD, enable: BRAKE_ENABLE}
   status:   {message: DBW_STATUS, state: DBW_STATE, fault_flags: FAULT_FLAGS, accel_cmd: ACCEL_CMD}
 
-safety: {}    # defaults: see docs/safety.md (`dbw-bridge check-config` prints them)
+safety: {}    # defaults: README.md, "Safety supervisor" (`dbw-bridge check-config` prints them)
 # Controller: Apollo lon_based_pid_controller defaults (docs/control.md), except what the bench
 # (docs/bench.md, tools/bench_sim) measured on the simulated reference vehicle:
 control:
