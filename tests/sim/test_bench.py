@@ -270,3 +270,62 @@ def test_sim_has_room_for_sub_commands() -> None:
 
     args = build_parser().parse_args(["sim", "--interface", "virtual"])
     assert args.sim_command is None and args.func.__module__ == "dbw_bridge.cli.sim"
+
+
+@pytest.mark.realtime
+def test_sim_drives_the_daemon_in_real_time() -> None:
+    """Hardware-in-the-loop shape, in one process: `run_on_bus` vehicle and planner, the daemon's bridge."""
+    import dataclasses
+    import io
+
+    from dbw_bridge.bridge import Bridge
+    from dbw_bridge.config import load_config
+    from dbw_bridge.runtime import (
+        Daemon,
+        DaemonOptions,
+        StatusLine,
+        make_bus_factory,
+        receive_filters,
+    )
+    from dbw_bridge.sim.bench import build_nodes, run_on_bus
+
+    channel = f"dbw_hil_test_{time.monotonic_ns()}"
+    config = load_config(SCENARIO_DIR.parent / "reference.yaml")
+    bus_config = dataclasses.replace(config.bus, interface="virtual", channel=channel, bitrate=None)
+    bridge = Bridge(config)
+    stop = threading.Event()
+
+    def daemon() -> None:
+        factory = make_bus_factory(bus_config, receive_filters(config))
+        with Daemon(factory, bridge, options=DaemonOptions(stats_interval=0),
+                    status=StatusLine(io.StringIO(), enabled=False)) as d:
+            d.run(stop)
+
+    thread = threading.Thread(target=daemon)
+    thread.start()
+    states: list[int] = []
+    codec = load_codec()
+    try:
+        built = build_nodes(load_scenario(SCENARIO_DIR / "urban.yaml"), with_bridge=False)
+
+        class Watch:  # a node that only listens: DBW_STATUS as the vehicle sees it
+            def start(self, now: float) -> None: ...
+
+            def on_frame(self, msg: can.Message, now: float) -> None:
+                if msg.arbitration_id == 0x202:
+                    states.append(codec.decode(0x202, msg.data)["DBW_STATE"])
+
+            def poll(self, now: float) -> list:
+                return []
+
+            def next_wakeup(self, now: float) -> float:
+                return now + 1.0
+
+        with can.Bus(interface="virtual", channel=channel) as bus:
+            stats = run_on_bus({**built.nodes, "watch": Watch()}, bus, duration=2.5)
+    finally:
+        stop.set()
+        thread.join()
+    assert stats.frames_received > 200 and stats.send_errors == 0
+    assert 2 in states, "the bridge engaged"
+    assert states[-1] == 2, "and stayed engaged while the drive went on"
