@@ -26,7 +26,7 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 
 #: Runs whose simulated length is above this get a progress bar (on a terminal) [s].
-PROGRESS_MIN_SIM_S = 60.0
+PROGRESS_MIN_SIM_S = 300.0
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
