@@ -1,0 +1,59 @@
+"""Typed parameter sets: mapping -> frozen dataclass with key-path errors, and the docs table."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pytest
+
+from dbw_bridge.errors import ConfigError
+from dbw_bridge.params import check_ranges, from_mapping, markdown_table, param
+
+
+@dataclass(frozen=True)
+class Inner:
+    gain: float = param(1.0, "[-]", "a gain", minimum=0.0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
+
+@dataclass(frozen=True)
+class Outer:
+    name: str = param("x", "[-]", "a name")
+    window: tuple[float, float] = param((0.0, 1.0), "[s]", "a time window")
+    count: int | None = param(None, "[-]", "optional count")
+    inner: Inner = param(Inner(), "[-]", "nested")
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
+
+def test_values_are_coerced_and_nested_mappings_merge():
+    conf = from_mapping(Outer, {"window": [2, 3.5], "count": 4, "inner": {"gain": 2}}, "top")
+    assert conf.window == (2.0, 3.5) and all(isinstance(v, float) for v in conf.window)
+    assert conf.count == 4 and conf.inner.gain == 2.0
+
+
+@pytest.mark.parametrize(
+    "mapping,message",
+    [
+        ({"nmae": "y"}, "top.nmae: unknown key (did you mean 'name'?)"),
+        ({"window": [1.0]}, "top.window: expected a list of 2 values"),
+        ({"window": ["a", 1.0]}, "top.window[0]: expected a number, got 'a'"),
+        ({"count": 1.5}, "top.count:"),
+        ({"inner": {"gain": -1.0}}, "top.inner.gain: -1.0 is below the minimum 0.0"),
+        ({"name": {"a": 1}}, "top.name: expected a value, got a mapping"),
+    ],
+)
+def test_errors_name_the_key_path(mapping, message):
+    with pytest.raises(ConfigError) as info:
+        from_mapping(Outer, mapping, "top")
+    assert str(info.value).startswith(message)
+
+
+def test_markdown_table_lists_every_leaf_with_unit():
+    table = markdown_table(Outer)
+    assert "| `window` | `(0.0, 1.0)` | [s] | a time window |" in table
+    assert "| `count` | `null` | [-] | optional count |" in table
+    assert "| `inner.gain` | `1.0` | [-] | nested: a gain |" in table
