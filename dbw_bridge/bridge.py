@@ -147,21 +147,24 @@ class Bridge:
         self._safety = config.safety
         self._cycle = config.cycle_time
         self._rx = build_rx_messages(config)
-        self._decoders = {fid: config.codec.decoder(fid) for fid in self._rx}
-        self._lengths = {fid: config.codec.message(fid).length for fid in self._rx}
-        self._extended = {fid: config.codec.message(fid).is_extended_frame for fid in self._rx}
         self._rx_consecutive_rejects = {fid: 0 for fid in self._rx}
-        # per frame id: (extended, length, E2E check, decoder, (role, convert, lo, hi)..., name)
+        # per frame id: (extended, length, E2E check, decoder, ((role, convert, lo, hi), ...), name);
+        # numeric roles always get a range (infinite when the DBC gives none) so NaN is caught,
+        # flags and enums get None
         self._rx_fast: dict[int, tuple] = {}
         for fid, rx in self._rx.items():
+            layout = config.codec.message(fid)
             readings = []
             for r in rx.readings:
                 cfg = config.inputs[r.role]
-                lo = None if cfg.minimum is None else cfg.minimum - 1e-9
-                hi = None if cfg.maximum is None else cfg.maximum + 1e-9
+                lo = hi = None
+                if cfg.si_unit != "":
+                    lo = -math.inf if cfg.minimum is None else cfg.minimum - 1e-9
+                    hi = math.inf if cfg.maximum is None else cfg.maximum + 1e-9
                 readings.append((r.role, r.convert, lo, hi))
             self._rx_fast[fid] = (
-                self._extended[fid], self._lengths[fid], rx.receiver.check, self._decoders[fid], tuple(readings), rx.name
+                layout.is_extended_frame, layout.length, rx.receiver.check, config.codec.decoder(fid),
+                tuple(readings), rx.name,
             )
         self._max_speed_step = config.safety.max_speed_jump_accel
         speed_cfg = config.inputs.get("speed")
@@ -193,7 +196,6 @@ class Bridge:
             self.controller = LonController(config.control, config.calibration)
         self._envelope = Envelope(config.safety, config.cycle_time)
         self._tx = {role: _Tx(config, cfg) for role, cfg in config.outputs.items()}
-        self._tx_ids = {cfg.frame_id for cfg in config.outputs.values()}
         self._states = config.outputs["status"].state_values if "status" in config.outputs else None
         self.last_cycle: CycleRecord | None = None
 

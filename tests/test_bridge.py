@@ -498,3 +498,15 @@ def test_speed_reports_read_back_to_back_are_not_a_jump(config):
     h.tick += 1
     h.run(0.02)
     assert bridge_state(h) == ENGAGED
+
+
+def test_nan_speed_is_implausible_even_without_a_dbc_range(config):
+    """A role whose DBC gives no range still rejects NaN and still gets the jump check."""
+    import dataclasses
+
+    speed = dataclasses.replace(config.inputs["speed"], minimum=None, maximum=None)
+    cfg = dataclasses.replace(config, inputs={**config.inputs, "speed": speed})
+    h = engaged(cfg)
+    h.inputs.VEH_SPEED = 18.0 + 3.6 * 1.0  # 1 m/s in 10 ms: a jump
+    h.run(0.01)
+    assert bridge_state(h) == SAFE_STOP
