@@ -20,14 +20,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from dbw_bridge.codec import DbcCodec, MessageLayout
 from dbw_bridge.control.calibration import CalibrationTable
 from dbw_bridge.control.longitudinal import LonControllerConf
 from dbw_bridge.e2e import SCHEMES, make_scheme
 from dbw_bridge.errors import ConfigError, DbcError
-from dbw_bridge.params import did_you_mean, from_mapping
+from dbw_bridge.params import did_you_mean, from_mapping, read_yaml
 from dbw_bridge.safety_conf import SafetyConf
 
 # --- the bridge's vocabulary -------------------------------------------------
@@ -275,19 +273,8 @@ def load_config(path: str | Path, dbc: str | Path | None = None) -> BridgeConfig
     :raises ConfigError: for any problem, naming the file, the key path and the problem.
     """
     path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise ConfigError(f"{source}: cannot read: {error.strerror or error}") from error
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        at = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
-        problem = getattr(error, "problem", None) or str(error)
-        raise ConfigError(f"{source}: {at}invalid YAML: {problem}") from error
-    return config_from_mapping(document, source=source, base=path.parent, dbc=dbc)
+    document = read_yaml(path)
+    return config_from_mapping(document, source=str(path), base=path.parent, dbc=dbc)
 
 
 def config_from_mapping(

@@ -14,6 +14,7 @@ import math
 import types
 import typing
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, TypeVar
 
 from dbw_bridge.errors import ConfigError
@@ -176,6 +177,26 @@ def from_mapping(cls: type[T], mapping: Mapping[str, Any] | None, where: str, ba
         if head in fields:
             raise ConfigError(f"{where}.{text}") from error
         raise ConfigError(f"{where}: {text}") from error
+
+
+def read_yaml(path: str | Path) -> Any:
+    """The parsed YAML document at ``path`` (``yaml.safe_load``).
+
+    :raises ConfigError: unreadable file, or invalid YAML with its line and column.
+    """
+    import yaml  # only the config loaders need it
+
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as error:
+        raise ConfigError(f"{source}: cannot read: {error.strerror or error}") from error
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        at = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        raise ConfigError(f"{source}: {at}invalid YAML: {getattr(error, 'problem', None) or error}") from error
 
 
 def format_default(value: Any) -> str:

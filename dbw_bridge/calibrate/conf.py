@@ -16,10 +16,8 @@ from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from dbw_bridge.errors import ConfigError
-from dbw_bridge.params import from_mapping, markdown_table, param
+from dbw_bridge.params import from_mapping, markdown_table, param, read_yaml
 
 #: Speed bin edges of the default grid [m/s]: 2 m/s bins up to 20 m/s, then 4 m/s bins to 40 m/s.
 DEFAULT_SPEED_EDGES = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0,
@@ -115,12 +113,7 @@ class CalibrationConf:
         :raises ConfigError: unreadable file, invalid YAML, other top-level keys, bad values.
         """
         path = Path(path)
-        try:
-            document = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except OSError as error:
-            raise ConfigError(f"{path}: cannot read: {error.strerror or error}") from error
-        except yaml.YAMLError as error:
-            raise ConfigError(f"{path}: invalid YAML: {error}") from error
+        document = read_yaml(path)
         if document is None:
             return cls()
         if not isinstance(document, Mapping):

@@ -30,10 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from dbw_bridge.errors import ConfigError
-from dbw_bridge.params import did_you_mean, from_mapping, param
+from dbw_bridge.params import did_you_mean, from_mapping, param, read_yaml
 from dbw_bridge.sim import faults as sim_faults
 from dbw_bridge.sim.vehicle import DriverEvent
 
@@ -219,16 +217,7 @@ def load_scenario(path: str | Path) -> Scenario:
     """
     path = Path(path)
     source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise ConfigError(f"{source}: cannot read: {error.strerror or error}") from error
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        at = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
-        raise ConfigError(f"{source}: {at}invalid YAML: {getattr(error, 'problem', None) or error}") from error
+    document = read_yaml(path)
     return scenario_from_mapping(document, source=source, base=path.parent, default_name=path.stem)
 
 
