@@ -367,13 +367,18 @@ class BusLogTap:
         self._lines: list[str] = []
 
     def __call__(self, sender: str, msg: can.Message, now: float) -> None:
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd or len(msg.data) > 8:
-            self.flush()
-            self._writer.write(Frame.from_message(msg)._replace(timestamp=now, channel=None))
-            return
+        self.write_batch([(sender, msg, now)])
+
+    def write_batch(self, records: Sequence[tuple[str, can.Message, float]]) -> None:
+        """Batch tap (:meth:`SimNetwork.add_batch_tap`): one line per record, written in one go."""
         lines = self._lines
-        lines.append((self._ext if msg.is_extended_id else self._std) % (now, msg.arbitration_id,
-                                                                         msg.data.hex().upper()))
+        std, ext = self._std, self._ext
+        for _, msg, now in records:
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_fd or len(msg.data) > 8:
+                self.flush()
+                self._writer.write(Frame.from_message(msg)._replace(timestamp=now, channel=None))
+                continue
+            lines.append((ext if msg.is_extended_id else std) % (now, msg.arbitration_id, msg.data.hex().upper()))
         if len(lines) >= 4096:
             self.flush()
 
@@ -407,6 +412,13 @@ class OverrideMonitor:
         self._left_engaged = False
         self.overrides: list[float] = []  # times of the first override frame of each override
         self.enable_frames_after = 0
+
+    def feed_batch(self, records: Sequence[tuple[str, can.Message, float]]) -> None:
+        """Batch tap (:meth:`SimNetwork.add_batch_tap`): the records in order, skipping other messages early."""
+        ids = self._ids
+        for sender, msg, now in records:
+            if msg.arbitration_id in ids:
+                self(sender, msg, now)
 
     def __call__(self, sender: str, msg: can.Message, now: float) -> None:
         entry = self._ids.get(msg.arbitration_id)
@@ -534,6 +546,14 @@ class StreamingMetrics:
         entry = self._store.get(msg.arbitration_id)
         if entry is not None:
             entry[1].append((now, bytes(msg.data)))
+
+    def feed_batch(self, records: Sequence[tuple[str, can.Message, float]]) -> None:
+        """Batch tap (:meth:`SimNetwork.add_batch_tap`): as :meth:`__call__` for each record."""
+        store = self._store
+        for _, msg, now in records:
+            entry = store.get(msg.arbitration_id)
+            if entry is not None:
+                entry[1].append((now, bytes(msg.data)))
 
     def _trace(self) -> M.Trace:
         """The kept trace plus the frames recorded since the last update (decoded once)."""
@@ -954,12 +974,15 @@ def run_bench(scenario: Scenario, out_dir: str | Path | None = None, *,
         stream = StreamingMetrics(config.codec, bench.fault_onsets, config.cycle_time, bench.duration,
                                   engage_gaps=bench.engage_gaps)
         monitor = OverrideMonitor(config)
-        net.add_tap(stream)
-        net.add_tap(monitor)
+        # batch taps: the network hands them every run's frames at once (no call per frame)
+        meter = BusLoadMeter(config.bus.bitrate or 500_000)
+        net.add_batch_tap(meter.record_batch)
+        net.add_batch_tap(stream.feed_batch)
+        net.add_batch_tap(monitor.feed_batch)
         bus_log: BusLogTap | None = None
         if out is not None and write_bus_log:
             bus_log = BusLogTap(stack.enter_context(atomic_write(out / "bus.log", newline="\n")))
-            net.add_tap(bus_log)
+            net.add_batch_tap(bus_log.write_batch)
             files["bus.log"] = out / "bus.log"
         node = bench.bridge_node
         events_of = (lambda: list(node.events)) if hasattr(node, "events") else (list)
@@ -972,9 +995,8 @@ def run_bench(scenario: Scenario, out_dir: str | Path | None = None, *,
         log.info("bench %s: %s, %.0f s simulated", scenario.name, bench.profile.name, total)
         while t < total - 1e-9:
             t = min(t + chunk, total)
-            meter = BusLoadMeter(config.bus.bitrate or 500_000)
-            net.run(t, on_frame=meter)
-            bits += meter.total_bits
+            net.run(t)
+            bits += meter.take_bits()  # and forget the recorded frames: memory stays flat
             if realtime:
                 delay = wall0 + t - time.perf_counter()
                 if delay > 0:

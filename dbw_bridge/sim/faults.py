@@ -561,6 +561,28 @@ class BusLoadMeter:
             group[1].extend(msg.data)
         self.frames += 1
 
+    def record_batch(self, records: Sequence[tuple[str, can.Message, float]]) -> None:
+        """Batch tap (:meth:`SimNetwork.add_batch_tap`): as :meth:`__call__` for each record."""
+        groups = self._groups
+        for _, msg, _ in records:
+            key = (msg.is_extended_id, msg.is_remote_frame, msg.dlc)
+            group = groups.get(key)
+            if group is None:
+                group = groups[key] = (array("I"), bytearray())
+            group[0].append(msg.arbitration_id)
+            if not msg.is_remote_frame:
+                group[1].extend(msg.data)
+        self.frames += len(records)
+
+    def take_bits(self) -> int:
+        """:attr:`total_bits`, then forget the recorded frames (the next call counts the new ones only)."""
+        bits = self.total_bits
+        self._groups.clear()
+        self._done.clear()
+        self._bits = 0
+        self._counted = self.frames = 0
+        return bits
+
     @property
     def total_bits(self) -> int:
         """On-wire bits of every frame recorded so far."""

@@ -35,6 +35,10 @@ log = logging.getLogger(__name__)
 
 #: ``tap(sender, msg, now)``: called for every delivered frame.
 Tap = Callable[[str, can.Message, float], None]
+#: ``batch_tap(records)``: called with the ``(sender, msg, now)`` of the frames delivered
+#: since its last call, in delivery order, at the end of every :meth:`SimNetwork.run` and
+#: :meth:`SimNetwork.step` (see :meth:`SimNetwork.add_batch_tap`).
+BatchTap = Callable[[list[tuple[str, can.Message, float]]], None]
 
 _EPS = 1e-9
 
@@ -123,6 +127,10 @@ class SimNetwork:
         self.step_s = step_s
         self.rng = random.Random(seed)
         self._taps: list[Tap] = list(taps)
+        self._batch_taps: list[BatchTap] = []
+        # (sender, msg, now) of the frames delivered since the batch taps' last call;
+        # None while there is no batch tap (then nothing is recorded)
+        self._records: list[tuple[str, can.Message, float]] | None = None
         self._tick = -1  # last processed tick; -1 before start
         self._started = False
         self._seq = 0
@@ -165,6 +173,26 @@ class SimNetwork:
         """Observe every delivered frame from now on."""
         self._taps.append(tap)
 
+    def add_batch_tap(self, tap: BatchTap) -> None:
+        """Observe every delivered frame from now on, in batches.
+
+        The network only appends each delivered frame to a list and hands the
+        list to ``tap(records)`` at the end of every :meth:`run` and :meth:`step`:
+        one call per batch instead of one per frame, for observers (bus log,
+        metrics) that do not need to see a frame before the next one is sent.
+        """
+        self._batch_taps.append(tap)
+        if self._records is None:
+            self._records = []
+
+    def flush_batch_taps(self) -> None:
+        """Hand the frames recorded so far to the batch taps (done by every run and step)."""
+        records = self._records
+        if records:
+            self._records = []
+            for tap in self._batch_taps:
+                tap(records)
+
     def is_stopped(self, name: str) -> bool:
         """Whether a StopNode fault has switched node ``name`` off by now."""
         stop = self._stop_tick.get(name)
@@ -200,6 +228,7 @@ class SimNetwork:
         """Process the next tick (polling due nodes and delivering frames)."""
         self.start()
         self._process(self._tick + 1)
+        self.flush_batch_taps()
 
     def run(self, until: float, on_frame: Tap | None = None) -> None:
         """Run until virtual time ``until`` [s] (inclusive), jumping over idle ticks.
@@ -226,6 +255,7 @@ class SimNetwork:
         finally:
             if on_frame is not None:
                 self._taps.remove(on_frame)
+            self.flush_batch_taps()
 
     def _process(self, tick: int) -> None:
         self._tick = tick
@@ -237,44 +267,69 @@ class SimNetwork:
             _, _, sender, msg = heapq.heappop(delayed)
             self._deliver(sender, msg, now)
         step_s = self.step_s
-        send = self._send
+        # The delivery of _deliver, inlined for the frames sent in this tick (the hot
+        # path: a few frames per tick, each to every other node and every tap), with the
+        # counters kept in locals and the fault chain only entered when there is one.
+        faulted = self._faulted if self.faults else None
+        receivers_of = self._receivers
+        taps = self._taps
+        records = self._records
+        sent = delivered = 0
         for slot in self._slots:
             if slot[3] > tick:
                 continue
             name = slot[0]
+            receivers = receivers_of[name]
             for msg in slot[1](now):
-                send(name, msg, now)
+                sent += 1
+                if faulted is not None:
+                    msg = faulted(name, msg, now)
+                    if msg is None:  # dropped or delayed
+                        continue
+                msg.timestamp = now
+                delivered += 1
+                for on_frame in receivers:
+                    on_frame(msg, now)
+                for tap in taps:
+                    tap(name, msg, now)
+                if records is not None:
+                    records.append((name, msg, now))
             wakeup = slot[2]
             if wakeup is None:
                 slot[3] = tick + 1
             else:
                 nxt = math.ceil(wakeup(now) / step_s - 1e-6)
                 slot[3] = nxt if nxt > tick else tick + 1
+        self.frames_sent += sent
+        self.frames_delivered += delivered
+
+    def _faulted(self, sender: str, msg: can.Message, now: float) -> can.Message | None:
+        """``msg`` after the fault chain, or None if it was dropped or delayed (then queued)."""
+        delay = 0.0
+        rng = self.rng
+        for fault in self.faults:
+            result, extra = fault.apply(sender, msg, now, rng)
+            if result is None:
+                self.frames_dropped += 1
+                return None
+            msg = result
+            delay += extra
+        if delay > 0:
+            due = self._to_tick(now + delay)
+            if due > self._tick:
+                self._seq += 1
+                heapq.heappush(self._delayed, (due, self._seq, sender, msg))
+                return None
+        return msg
 
     def _send(self, sender: str, msg: can.Message, now: float) -> None:
         self.frames_sent += 1
-        delay = 0.0
         if self.faults:
-            rng = self.rng
-            for fault in self.faults:
-                result, extra = fault.apply(sender, msg, now, rng)
-                if result is None:
-                    self.frames_dropped += 1
-                    return
-                msg = result
-                delay += extra
-            if delay > 0:
-                due = self._to_tick(now + delay)
-                if due > self._tick:
-                    self._seq += 1
-                    heapq.heappush(self._delayed, (due, self._seq, sender, msg))
-                    return
-        msg.timestamp = now
-        self.frames_delivered += 1
-        for on_frame in self._receivers[sender]:
-            on_frame(msg, now)
-        for tap in self._taps:
-            tap(sender, msg, now)
+            result = self._faulted(sender, msg, now)
+            if result is None:
+                return
+            msg = result
+        self._deliver(sender, msg, now)
 
     def _deliver(self, sender: str, msg: can.Message, now: float) -> None:
         msg.timestamp = now
@@ -283,6 +338,8 @@ class SimNetwork:
             on_frame(msg, now)
         for tap in self._taps:
             tap(sender, msg, now)
+        if self._records is not None:
+            self._records.append((sender, msg, now))
 
 
 def periodic_wakeup(now: float, period: float) -> float:
