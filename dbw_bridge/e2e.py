@@ -90,6 +90,12 @@ class E2EScheme:
     check: Callable[[int, Bytes], E2EStatus]
     counter: Callable[[Bytes], int | None]
     options: Mapping[str, int]
+    #: Optional fast paths bound to one frame ID (the ID's CRC bytes folded in once):
+    #: ``sealer(frame_id)`` -> ``seal(payload, counter) -> bytes``, the payload with counter and
+    #: checksum written as :attr:`apply` would; ``checker(frame_id)`` -> ``check(data) -> E2EStatus``
+    #: as :attr:`check`. None: :class:`E2ESender` and :class:`E2EReceiver` use ``apply``/``check``.
+    sealer: Callable[[int], Callable[[Bytes, int | None], bytes]] | None = None
+    checker: Callable[[int], Callable[[Bytes], E2EStatus]] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -183,8 +189,54 @@ def _build_crc8_j1850(dlc: int, *, checksum_byte: int | None = None,
     def counter(data: Bytes) -> int | None:
         return data[ctr] & 0x0F
 
+    def id_start(frame_id: int) -> int:
+        """The CRC register after the two ID bytes (the same for every frame of the ID)."""
+        return table[table[0xFF ^ (frame_id & 0xFF)] ^ ((frame_id >> 8) & 0xFF)]
+
+    def sealer(frame_id: int) -> Callable[[Bytes, int | None], bytes]:
+        start = id_start(frame_id)
+
+        def seal(payload: Bytes, counter: int | None) -> bytes:
+            # apply() with compute() inlined and the ID bytes folded into ``start``
+            if len(payload) != dlc:
+                raise ValueError(f"crc8_j1850: buffer has {len(payload)} bytes, expected DLC {dlc}")
+            if counter is None or not 0 <= counter <= 15:
+                raise ValueError(f"crc8_j1850: counter must be in 0..15, got {counter!r}")
+            buf = bytearray(payload)
+            buf[ctr] = (buf[ctr] & 0xF0) | counter
+            crc = start
+            for i in covered:
+                crc = table[crc ^ buf[i]]
+            buf[cks] = crc ^ 0xFF
+            return bytes(buf)
+
+        return seal
+
+    def checker(frame_id: int) -> Callable[[Bytes], E2EStatus]:
+        start = id_start(frame_id)
+
+        if prefix:
+            def check_id(data: Bytes) -> E2EStatus:
+                # check() with compute() inlined and the ID bytes folded into ``start``
+                if len(data) != dlc:
+                    return _BAD_DLC
+                crc = start
+                for byte in data[:n_prefix]:
+                    crc = table[crc ^ byte]
+                return _OK if crc ^ 0xFF == data[cks] else _BAD_CHECKSUM
+        else:
+            def check_id(data: Bytes) -> E2EStatus:
+                if len(data) != dlc:
+                    return _BAD_DLC
+                crc = start
+                for i in covered:
+                    crc = table[crc ^ data[i]]
+                return _OK if crc ^ 0xFF == data[cks] else _BAD_CHECKSUM
+
+        return check_id
+
     return E2EScheme("crc8_j1850", dlc, 16, compute, apply, check, counter,
-                     MappingProxyType({"checksum_byte": cks, "counter_byte": ctr}))
+                     MappingProxyType({"checksum_byte": cks, "counter_byte": ctr}), sealer, checker)
 
 
 def _build_toyota(dlc: int) -> E2EScheme:
@@ -286,7 +338,11 @@ class E2EReceiver:
             raise ValueError(f"max_counter_delta must be {limit}, got {max_counter_delta!r}")
         self.scheme = scheme
         self._frame_id = frame_id
-        self._check = scheme.check
+        if scheme.checker is not None:
+            self._check = scheme.checker(frame_id)
+        else:
+            check = scheme.check
+            self._check = lambda data: check(frame_id, data)
         self._counter = scheme.counter if modulus is not None else None
         self._modulus = modulus or 1
         self._max_delta = max_counter_delta
@@ -308,7 +364,7 @@ class E2EReceiver:
 
     def check(self, data: Bytes) -> E2EStatus:
         """Check one frame's payload and update the counter reference."""
-        status = self._check(self._frame_id, data)
+        status = self._check(data)
         if status is not _OK or self._counter is None:
             return status
         value = self._counter(data)
@@ -327,7 +383,10 @@ class E2EReceiver:
 class E2ESender:
     """Protects one message's outgoing frames: fills counter and checksum, then advances."""
 
-    __slots__ = ("_apply", "_dlc", "_frame_id", "_modulus", "_next", "scheme")
+    __slots__ = ("_dlc", "_frame_id", "_modulus", "_next", "_seal", "_sealed", "_succ", "scheme")
+
+    #: Payloads whose protected frames :meth:`protect_cached` keeps (cleared when full).
+    CACHE_SIZE = 4096
 
     def __init__(self, scheme: E2EScheme, frame_id: int, first_counter: int = 0) -> None:
         """:raises ValueError: ``first_counter`` outside the scheme's counter range."""
@@ -336,10 +395,24 @@ class E2ESender:
             raise ValueError(f"first_counter must be in 0..{modulus - 1}, got {first_counter!r}")
         self.scheme = scheme
         self._frame_id = frame_id
-        self._apply = scheme.apply
+        if scheme.sealer is not None:
+            self._seal = scheme.sealer(frame_id)
+        else:
+            apply = scheme.apply
+
+            def seal(payload: Bytes, counter: int | None) -> bytes:
+                buf = bytearray(payload)
+                apply(frame_id, buf, counter)
+                return bytes(buf)
+
+            self._seal = seal
         self._dlc = scheme.dlc
         self._modulus = modulus
         self._next = first_counter if modulus is not None else None
+        # counter -> the next one (a lookup instead of a modulo per frame)
+        self._succ = tuple((c + 1) % modulus for c in range(modulus)) if modulus is not None else None
+        # payload -> its protected frame for each counter value, filled as they occur
+        self._sealed: dict[bytes, list[bytes | None]] = {}
 
     @property
     def next_counter(self) -> int | None:
@@ -351,12 +424,31 @@ class E2ESender:
 
         :raises ValueError: the payload's length is not the scheme's DLC.
         """
-        buf = bytearray(payload)
-        if self._dlc is not None and len(buf) != self._dlc:
+        if self._dlc is not None and len(payload) != self._dlc:
             raise ValueError(f"{self.scheme.name}: payload for 0x{self._frame_id:X} has "
-                             f"{len(buf)} bytes, expected DLC {self._dlc}")
+                             f"{len(payload)} bytes, expected DLC {self._dlc}")
         counter = self._next
-        self._apply(self._frame_id, buf, counter)
+        data = self._seal(payload, counter)
         if counter is not None:
-            self._next = (counter + 1) % self._modulus
-        return bytes(buf)
+            self._next = self._succ[counter]  # type: ignore[index]
+        return data
+
+    def protect_cached(self, payload: bytes) -> bytes:
+        """:meth:`protect`, remembering the result per payload and counter value.
+
+        For messages whose payload mostly repeats: a repeated payload costs a
+        dictionary lookup instead of a checksum (the frame for a payload and a
+        counter value is always the same). ``payload`` must be ``bytes`` (the key).
+        """
+        counter = self._next
+        sealed = self._sealed.get(payload)
+        if sealed is None:
+            if len(self._sealed) >= self.CACHE_SIZE:
+                self._sealed.clear()
+            sealed = self._sealed[payload] = [None] * (self._modulus or 1)
+        data = sealed[counter or 0]
+        if data is None:
+            data = sealed[counter or 0] = self.protect(payload)  # advances the counter
+        elif counter is not None:
+            self._next = self._succ[counter]  # type: ignore[index]
+        return data

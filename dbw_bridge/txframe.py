@@ -46,7 +46,8 @@ class ProtectedTx:
         self.is_extended_id = layout.is_extended_frame
         self._encode = codec.encoder(layout.name)
         self._sender = E2ESender(make_scheme(e2e, layout.length, **dict(e2e_options or {})), layout.frame_id)
-        self._protect = self._sender.protect
+        # repeating content: the protected frames are remembered per payload and counter too
+        self._protect = self._sender.protect_cached if memo else self._sender.protect
         self._memo: dict[tuple, bytes] | None = {} if memo else None
         #: signal -> (minimum, maximum) physical range, infinite where the DBC gives none
         self.limits: dict[str, tuple[float, float]] = {}
