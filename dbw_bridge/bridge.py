@@ -415,9 +415,10 @@ class Bridge:
         if state != previous:
             self._event(now, "transition", f"{previous.name} -> {state.name} (faults: {_flag_names(faults)})")
         self.state = state
-        new_faults = faults & ~self._faults_prev
+        # plain int arithmetic: IntFlag's & and ~ run in Python, twice per cycle
+        new_faults = int(faults) & ~int(self._faults_prev)
         if new_faults:
-            self._event(now, "fault", f"raised {_flag_names(new_faults)}")
+            self._event(now, "fault", f"raised {_flag_names(Fault(new_faults))}")
         self._faults_prev = faults
         self.last_cycle = CycleRecord(
             time=now,

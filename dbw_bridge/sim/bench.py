@@ -362,8 +362,8 @@ class BusLogTap:
     def __init__(self, handle: IO[str], channel: str = "vcan0") -> None:
         self._handle = handle
         self._writer = CandumpWriter(handle, default_channel=channel)
-        self._std = f"(%017.6f) {channel} %03X#%s\n"
-        self._ext = f"(%017.6f) {channel} %08X#%s\n"
+        self._stamp = f"(%017.6f) {channel} "
+        self._heads: dict[int, str] = {}  # frame id (| 1 << 32 if extended) -> "123#"
         self._lines: list[str] = []
 
     def __call__(self, sender: str, msg: can.Message, now: float) -> None:
@@ -372,13 +372,26 @@ class BusLogTap:
     def write_batch(self, records: Sequence[tuple[str, can.Message, float]]) -> None:
         """Batch tap (:meth:`SimNetwork.add_batch_tap`): one line per record, written in one go."""
         lines = self._lines
-        std, ext = self._std, self._ext
+        heads = self._heads
+        # A line is "(stamp) channel ID#DATA": the stamp is formatted once per instant (the
+        # frames of one tick share it) and the "ID#" once per frame id, so a frame costs
+        # one hex conversion and a concatenation instead of a three-field %-format.
+        last_now = None
+        stamp = ""
         for _, msg, now in records:
             if msg.is_error_frame or msg.is_remote_frame or msg.is_fd or len(msg.data) > 8:
                 self.flush()
                 self._writer.write(Frame.from_message(msg)._replace(timestamp=now, channel=None))
                 continue
-            lines.append((ext if msg.is_extended_id else std) % (now, msg.arbitration_id, msg.data.hex().upper()))
+            if now != last_now:
+                stamp = self._stamp % now
+                last_now = now
+            fid = msg.arbitration_id
+            key = fid | (1 << 32) if msg.is_extended_id else fid
+            head = heads.get(key)
+            if head is None:
+                head = heads[key] = ("%08X#" if msg.is_extended_id else "%03X#") % fid
+            lines.append(stamp + head + msg.data.hex().upper() + "\n")
         if len(lines) >= 4096:
             self.flush()
 

@@ -58,6 +58,9 @@ class BridgeNode:
         self.log_events = log_events
         #: The bridge's events (transitions, fault edges), oldest first; the last 10000.
         self.events: deque[Event] = deque(maxlen=10_000)
+        # every received frame goes straight to the bridge: bind it as this node's on_frame
+        # (the network calls it a few hundred times per simulated second; one call layer less)
+        self.on_frame = bridge.on_frame  # type: ignore[method-assign]
 
     def start(self, now: float) -> None:
         """Nothing to prepare: the bridge starts OFF and waits for fresh inputs."""
