@@ -129,9 +129,11 @@ class _Tx:
     def frame(self, values: dict[str, float], now: float) -> can.Message:
         """The protected frame carrying ``values`` (field -> value), each clamped to its signal's range."""
         target = self.tx.values
+        clamps = self._clamps
         for name, value in values.items():
-            signal, lo, hi = self._clamps[name]
-            target[signal] = min(max(value, lo), hi)
+            signal, lo, hi = clamps[name]
+            # min(max(value, lo), hi) without the two builtin calls (the same object, NaN kept)
+            target[signal] = lo if value < lo else (hi if value > hi else value)
         return self.tx.frame(now)
 
 

@@ -681,7 +681,14 @@ class StreamingMetrics:
 
     @staticmethod
     def _violates(tr: M.Trace, t: float) -> bool:
-        return M.tolerance_band_violations(tr.target_t, tr.target_speed, tr.speed_t, tr.speed,
+        # Only the samples at t and the targets within its +/-1 s window matter: slice them
+        # (with a margin) so the band check does not build its tables over the whole chunk.
+        at = tr.speed_t
+        a0, a1 = int(np.searchsorted(at, t, side="left")), int(np.searchsorted(at, t, side="right"))
+        tt = tr.target_t
+        j0 = int(np.searchsorted(tt, t - 2.0, side="left"))
+        j1 = int(np.searchsorted(tt, t + 2.0, side="right"))
+        return M.tolerance_band_violations(tt[j0:j1], tr.target_speed[j0:j1], at[a0:a1], tr.speed[a0:a1],
                                            t_start=t, t_end=t).count > 0
 
     def _pedals(self, tr: M.Trace, a: float, b: float) -> None:
