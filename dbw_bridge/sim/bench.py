@@ -116,6 +116,8 @@ class ScenarioPlanner(SimPlanner):
         """High from ``engage_at`` until ``disengage_at``, except inside a gap."""
         if not super().engage_request(now):
             return False
+        if not self.engage_gaps:  # the common case: no generator to build and exhaust every poll
+            return True
         return not any(t0 <= now < t1 for t0, t1 in self.engage_gaps)
 
 
@@ -336,7 +338,8 @@ class SignalsWriter:
         if c is None:
             return
         cmd = c.command
-        line = self._head % (c.time, c.state.name, c.faults, c.target_speed, c.target_accel, c.speed, c.gear,
+        # STATE_NAMES[state] is state.name without the enum property's Python-level call
+        line = self._head % (c.time, STATE_NAMES[c.state], c.faults, c.target_speed, c.target_accel, c.speed, c.gear,
                              c.pitch, cmd.throttle_pct, cmd.brake_pct, cmd.enable, cmd.accel_cmd)
         d = c.debug
         line += self._blank if d is None else self._tail % self._debug(d)

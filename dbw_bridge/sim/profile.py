@@ -107,6 +107,7 @@ class SpeedProfile:
                                  f"without a knot at 0 m/s")
         self.name = name
         self.times = tuple(t)
+        self._segment_hint = 0  # see _segment
         self.signed_speeds = tuple(v)
         self.grades = tuple(float(g) for g in grades) if grades is not None else None
         self._vabs = [abs(x) for x in v]
@@ -203,7 +204,15 @@ class SpeedProfile:
         return self.times[-1]
 
     def _segment(self, t: float) -> int:
-        return min(max(bisect.bisect_right(self.times, t) - 1, 0), len(self.times) - 2)
+        # The planner asks about nearly the same t several times per poll: try the last
+        # answer first (inside it, the bisection would return the same index).
+        times = self.times
+        i = self._segment_hint
+        if i + 1 < len(times) and times[i] <= t < times[i + 1]:
+            return i
+        i = min(max(bisect.bisect_right(times, t) - 1, 0), len(times) - 2)
+        self._segment_hint = i
+        return i
 
     def _eval(self, t: float) -> tuple[float, float, float]:
         """(speed magnitude, its derivative, signed position) at ``t``."""

@@ -44,6 +44,7 @@ __all__ = ["DriverEvent", "SimVehicle"]
 log = logging.getLogger(__name__)
 
 _DIRECTION_STANDSTILL, _DIRECTION_FORWARD, _DIRECTION_REVERSE = 0, 1, 2
+_OK = E2EStatus.OK  # a global lookup instead of an enum attribute lookup, per command frame
 _KMH = 3.6
 
 
@@ -113,7 +114,7 @@ class _Pedal:
 
     def receive(self, data: bytes, now: float) -> None:
         status = self.receiver.check(data)
-        if status is not E2EStatus.OK:
+        if status is not _OK:
             self.rejected[status] = self.rejected.get(status, 0) + 1
             log.debug("vehicle: %s rejected at %.3f s: %s", self.signal, now, status.name)
             return
