@@ -53,6 +53,11 @@ _E2E = int(Fault.E2E)
 _DRIVER_OVERRIDE = int(Fault.DRIVER_OVERRIDE)
 _GEAR_MISMATCH = int(Fault.GEAR_MISMATCH)
 _CAN_BUS = int(Fault.CAN_BUS)
+# states as module globals: an enum attribute lookup per comparison is slow on the per-cycle path
+_OFF = DbwState.OFF
+_ENGAGED = DbwState.ENGAGED
+_FAULT = DbwState.FAULT
+_STOPPING = (DbwState.SAFE_STOP, DbwState.FAULT)
 
 #: How long one error frame keeps the CAN-bus fault flag raised [s].
 BUS_ERROR_HOLD = 1.0
@@ -382,23 +387,23 @@ class Bridge:
             internal_error=False,
         )
         state = next_state(previous, conditions)
-        if state == DbwState.ENGAGED and previous != DbwState.ENGAGED:
+        if state == _ENGAGED and previous != _ENGAGED:
             self._on_engage(now)
         speed = usable.get("speed", math.nan)
         pitch = usable.get("pitch", 0.0)
         target_speed = usable.get("target_speed", 0.0)
         target_accel = usable.get("target_accel", 0.0)
         command: LonCommand | None = None
-        if state == DbwState.ENGAGED:
+        if state == _ENGAGED:
             try:
                 command = self._control(usable, dt, named, speed, pitch, target_speed, target_accel)
             except Exception as error:
                 self.stats.internal_errors += 1
                 faults |= Fault.INTERNAL
                 self._event(now, "internal_error", f"controller raised {type(error).__name__}: {error}")
-                state = DbwState.FAULT
-        if state in (DbwState.SAFE_STOP, DbwState.FAULT):
-            if previous not in (DbwState.SAFE_STOP, DbwState.FAULT):
+                state = _FAULT
+        if state in _STOPPING:
+            if previous not in _STOPPING:
                 self._latched = faults & ~Fault.DRIVER_OVERRIDE
                 self._safe_brake = self._last_brake()
             level = self._safety.safe_stop_brake_pct
@@ -412,7 +417,7 @@ class Bridge:
             pedals = self._envelope.apply(state, command.throttle_pct, command.brake_pct, command.acceleration_cmd)
         else:
             pedals = self._envelope.apply(state, 0.0, 0.0, 0.0)
-            if state == DbwState.OFF:
+            if state == _OFF:
                 self._latched = Fault(0)
         if state != previous:
             self._event(now, "transition", f"{previous.name} -> {state.name} (faults: {_flag_names(faults)})")
@@ -546,6 +551,8 @@ class Bridge:
 
     def drain_events(self) -> list[Event]:
         """Events since the last call, oldest first (the shells log them)."""
+        if not self._events:  # the usual cycle: nothing to copy
+            return []
         events = list(self._events)
         self._events.clear()
         return events
