@@ -138,7 +138,7 @@ class _Tx:
         for name, value in values.items():
             signal, lo, hi = clamps[name]
             # min(max(value, lo), hi) without the two builtin calls (the same object, NaN kept)
-            target[signal] = lo if value < lo else (hi if value > hi else value)
+            target[signal] = lo if value < lo else (hi if value > hi else value)  # noqa: FURB136
         return self.tx.frame(now)
 
 

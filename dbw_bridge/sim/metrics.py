@@ -22,7 +22,7 @@ from typing import Any, NamedTuple
 
 import can
 import numpy as np
-import numpy.ma  # noqa: F401  np.unique imports it on first use (~0.1 s): pay for it at import, not mid-run
+import numpy.ma  # np.unique imports it on first use (~0.1 s): pay for it at import, not mid-run
 
 from dbw_bridge.codec import DbcCodec
 
