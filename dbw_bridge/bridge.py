@@ -193,7 +193,8 @@ class Bridge:
         self._bus_error_at = _NEVER
         self._bus_failed = False
         self._latched = Fault(0)
-        self._faults_prev = Fault(0)
+        # required inputs start out missing: that is the start-up state, not a fault edge to report
+        self._faults_prev = Fault(sum({_ROLE_TIMEOUT_BITS.get(r, _IMPLAUSIBLE) for r in self._required}))
         self._safe_brake = 0.0
         self._last_step: float | None = None
         self._events: deque[Event] = deque(maxlen=1000)

@@ -510,3 +510,13 @@ def test_nan_speed_is_implausible_even_without_a_dbc_range(config):
     h.inputs.VEH_SPEED = 18.0 + 3.6 * 1.0  # 1 m/s in 10 ms: a jump
     h.run(0.01)
     assert bridge_state(h) == SAFE_STOP
+
+
+def test_start_up_reports_no_fault_edges_until_an_input_is_lost(config):
+    h = make(config)
+    h.run(0.3)
+    assert not [e for e in h.bridge.drain_events() if e.kind == "fault"]
+    h.silenced = {"GEAR_RPT"}
+    h.run(0.2)
+    faults = [e.detail for e in h.bridge.drain_events() if e.kind == "fault"]
+    assert "gear timed out" in faults and any("GEAR_TIMEOUT" in f for f in faults)
