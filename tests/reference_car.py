@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import can
 import cantools
-
+from oracles import crc8_j1850_bitwise as crc8_j1850
 from paths import REFERENCE_CONFIG, REFERENCE_DBC
 
 DB = cantools.database.load_file(str(REFERENCE_DBC))
@@ -27,16 +27,6 @@ PERIODIC = {
 }
 
 CYCLE = 0.01
-
-
-def crc8_j1850(data: bytes) -> int:
-    """The spec's CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, xorout 0xFF), bit by bit."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 def protect(frame_id: int, payload: bytearray, counter: int) -> bytes:

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracles import crc8_j1850_bitwise as reference_crc8_j1850
 
 from dbw_bridge.e2e import (
     SCHEMES,
@@ -25,16 +26,6 @@ from dbw_bridge.e2e import (
 )
 
 TOYOTA_IDS = {0x0B4: "SPEED", 0x343: "ACC_CONTROL"}
-
-
-def reference_crc8_j1850(data: bytes) -> int:
-    """Bitwise CRC-8/SAE-J1850, straight from the definition (poly 0x1D, init/xorout 0xFF)."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 def reference_frame_crc(frame_id: int, payload7: bytes) -> int:

@@ -18,6 +18,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from oracles import crc8_j1850_bitwise as _crc8_bitwise  # noqa: F401  (test_vcan_tools checks the table against it)
+
 CAN_EFF_FLAG = 0x80000000
 CAN_ERR_FLAG = 0x20000000
 
@@ -36,16 +38,6 @@ FAULT_DRIVER_OVERRIDE = 1 << 6
 
 
 # --------------------------------------------------------------------- E2E (from the spec)
-
-def _crc8_bitwise(data: Iterable[int]) -> int:
-    """CRC-8/SAE-J1850 bit by bit: poly 0x1D, init 0xFF, no reflection, xorout 0xFF."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
 
 def _table() -> tuple[int, ...]:
     table = []
