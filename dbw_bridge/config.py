@@ -305,8 +305,8 @@ def config_from_mapping(
         raise loader.fail("cycle_time", f"expected a control period in seconds within 0.001..1, got {cycle_time!r}")
     cycle_time = float(cycle_time)
 
-    bus = from_mapping(BusConfig, _prefixed(loader, top.get("bus"), "bus"), f"{source}: bus")
-    safety = from_mapping(SafetyConf, _prefixed(loader, top.get("safety"), "safety"), f"{source}: safety")
+    bus = from_mapping(BusConfig, loader.mapping(top.get("bus"), "bus"), f"{source}: bus")
+    safety = from_mapping(SafetyConf, loader.mapping(top.get("safety"), "safety"), f"{source}: safety")
     control_section = loader.mapping(top.get("control"), "control")
     try:
         control = LonControllerConf.from_mapping(control_section, where="control")
@@ -349,10 +349,6 @@ def config_from_mapping(
         calibration_path=calibration_path,
         calibration=calibration,
     )
-
-
-def _prefixed(loader: _Loader, value: Any, where: str) -> Mapping[str, Any]:
-    return loader.mapping(value, where)
 
 
 INPUT_KEYS = ("message", "signal", "signals", "combine", "unit", "values", "timeout", "required")
