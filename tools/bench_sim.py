@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import logging
 import os
 import platform
@@ -19,9 +20,14 @@ import sys
 import time
 from pathlib import Path
 
+import can
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from dbw_bridge.bridge import Bridge
+from dbw_bridge.canlog import CandumpReader
+from dbw_bridge.config import BridgeConfig, load_config
 from dbw_bridge.sim.bench import BenchResult, run_bench
 from dbw_bridge.sim.planner import load_profile
 from dbw_bridge.sim.profile import SpeedProfile
@@ -45,6 +51,62 @@ RUNS = (
     ("planner stops sending", "planner_stop", False),
 )
 RTF_GOAL = 300.0
+
+
+@dataclasses.dataclass
+class CoreCost:
+    """The bridge core alone on the frames it received in a bench run."""
+
+    cycles: int
+    frames: int
+    cpu_s: float
+    identical: bool  # its frames equal the bridge's frames in the bench's bus.log
+
+    @property
+    def us_per_cycle(self) -> float:
+        return self.cpu_s / self.cycles * 1e6
+
+
+def bridge_core_cost(bus_log: Path, config: BridgeConfig, tick_s: float = 0.001) -> CoreCost:
+    """CPU time of a fresh ``Bridge`` fed exactly what the bench's bridge got, with nothing else running.
+
+    The bench's ``bus.log`` holds every delivered frame in delivery order; the
+    bridge's own frames mark where it stepped. Frames are read and turned into
+    ``can.Message`` objects beforehand, so only ``Bridge.on_frame`` and
+    ``Bridge.step`` are timed: the cost the core puts on any shell, and so a
+    ceiling on the bench's real-time factor however cheap the simulator gets.
+    Times are put back on the network's ``tick_s`` grid (the log rounds them to
+    microseconds), so the core sees the very floats the bench gave it.
+    The core's frames are compared with the logged ones to show it did the same work.
+    """
+    out_ids = {o.frame_id for o in config.outputs.values()}
+    schedule: list[tuple[float, can.Message | None]] = []  # (time, received frame or None for a step)
+    expected: list[tuple[int, bytes]] = []
+    stepped = None
+    with CandumpReader(bus_log) as reader:
+        for frame in reader:
+            t = round(frame.timestamp / tick_s) * tick_s
+            if frame.arbitration_id in out_ids:
+                if stepped != t:
+                    schedule.append((t, None))
+                    stepped = t
+                expected.append((frame.arbitration_id, frame.data))
+            else:
+                schedule.append((t, frame._replace(timestamp=t).to_message()))
+    bridge = Bridge(config)
+    on_frame, step = bridge.on_frame, bridge.step
+    sent: list[list[can.Message]] = []
+    keep = sent.append
+    gc.collect()
+    start = time.process_time()
+    for t, msg in schedule:
+        if msg is None:
+            keep(step(t))
+        else:
+            on_frame(msg, t)
+    cpu = time.process_time() - start
+    got = [(m.arbitration_id, bytes(m.data)) for frames in sent for m in frames]
+    return CoreCost(len(sent), len(schedule) - len(sent), cpu, got == expected)
 
 
 def _table(rows: list[tuple[str, ...]], markdown: bool) -> str:
@@ -73,6 +135,7 @@ def _fmt(value: object) -> str:
 def goal_table(args: argparse.Namespace) -> int:
     out = Path(args.out)
     results: list[tuple[str, BenchResult]] = []
+    core: CoreCost | None = None
     only = set(args.only.split(",")) if args.only else None
     for label, name, udds in RUNS:
         if only is not None and name not in only and not (udds and "udds" in only):
@@ -89,6 +152,10 @@ def goal_table(args: argparse.Namespace) -> int:
               f"RTF {m['real_time_factor']:4.0f}x (CPU {m['real_time_factor_cpu']:4.0f}x)  "
               f"{'PASS' if result.passed else 'FAIL'}", flush=True)
         results.append((label, result))
+        if udds:
+            core = bridge_core_cost(out / tag / "bus.log", load_config(scenario.config))
+            print(f"{'':28s} the bridge core alone on the same frames: {core.us_per_cycle:.0f} us CPU per cycle "
+                  f"({core.cycles} cycles, {core.frames} frames; same frames sent: {core.identical})", flush=True)
 
     rows = [("goal", "run", "value", "target", "")]
     failed = 0
@@ -108,6 +175,14 @@ def goal_table(args: argparse.Namespace) -> int:
             rows.append(("real-time factor (CPU time)", label, f"{cpu:.0f}x", f">= {RTF_GOAL:.0f}x",
                          "PASS" if cpu >= RTF_GOAL else "FAIL"))
             failed += not ok
+            if core is not None:
+                total = result.metrics["cpu_s"] / core.cycles * 1e6
+                cycle_time = result.metrics["duration_s"] / core.cycles
+                ceiling = cycle_time / (core.cpu_s / core.cycles)
+                rows.append(("CPU per 10 ms cycle, whole loop", label, f"{total:.0f} us", f"<= {cycle_time / RTF_GOAL * 1e6:.0f} us", ""))
+                rows.append(("... of it the bridge core alone", label, f"{core.us_per_cycle:.0f} us (RTF ceiling {ceiling:.0f}x)",
+                             "", "" if core.identical else "MISMATCH"))
+                rows.append(("... the rest (sim, network, outputs)", label, f"{total - core.us_per_cycle:.0f} us", "", ""))
     print()
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
           f"load average {os.getloadavg()[0]:.1f}")
