@@ -14,6 +14,7 @@ import argparse
 import dataclasses
 import gc
 import logging
+import math
 import os
 import platform
 import sys
@@ -67,7 +68,7 @@ class CoreCost:
         return self.cpu_s / self.cycles * 1e6
 
 
-def bridge_core_cost(bus_log: Path, config: BridgeConfig, tick_s: float = 0.001) -> CoreCost:
+def bridge_core_cost(bus_log: Path, config: BridgeConfig, tick_s: float = 0.001, repeat: int = 3) -> CoreCost:
     """CPU time of a fresh ``Bridge`` fed exactly what the bench's bridge got, with nothing else running.
 
     The bench's ``bus.log`` holds every delivered frame in delivery order; the
@@ -77,7 +78,8 @@ def bridge_core_cost(bus_log: Path, config: BridgeConfig, tick_s: float = 0.001)
     ceiling on the bench's real-time factor however cheap the simulator gets.
     Times are put back on the network's ``tick_s`` grid (the log rounds them to
     microseconds), so the core sees the very floats the bench gave it.
-    The core's frames are compared with the logged ones to show it did the same work.
+    The core's frames are compared with the logged ones to show it did the same
+    work. Best of ``repeat`` runs (CPU time).
     """
     out_ids = {o.frame_id for o in config.outputs.values()}
     schedule: list[tuple[float, can.Message | None]] = []  # (time, received frame or None for a step)
@@ -93,20 +95,27 @@ def bridge_core_cost(bus_log: Path, config: BridgeConfig, tick_s: float = 0.001)
                 expected.append((frame.arbitration_id, frame.data))
             else:
                 schedule.append((t, frame._replace(timestamp=t).to_message()))
-    bridge = Bridge(config)
-    on_frame, step = bridge.on_frame, bridge.step
+    best = math.inf
     sent: list[list[can.Message]] = []
-    keep = sent.append
-    gc.collect()
-    start = time.process_time()
-    for t, msg in schedule:
-        if msg is None:
-            keep(step(t))
-        else:
-            on_frame(msg, t)
-    cpu = time.process_time() - start
+    for _ in range(repeat):  # best of: the least disturbed run is the closest to the core's own cost
+        bridge = Bridge(config)
+        on_frame, step = bridge.on_frame, bridge.step
+        sent = []
+        keep = sent.append
+        gc.collect()
+        gc.freeze()  # the prepared frames are not the core's garbage: keep the collector off them
+        try:
+            start = time.process_time()
+            for t, msg in schedule:
+                if msg is None:
+                    keep(step(t))
+                else:
+                    on_frame(msg, t)
+            best = min(best, time.process_time() - start)
+        finally:
+            gc.unfreeze()
     got = [(m.arbitration_id, bytes(m.data)) for frames in sent for m in frames]
-    return CoreCost(len(sent), len(schedule) - len(sent), cpu, got == expected)
+    return CoreCost(len(sent), len(schedule) - len(sent), best, got == expected)
 
 
 def _table(rows: list[tuple[str, ...]], markdown: bool) -> str:
