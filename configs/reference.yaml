@@ -67,6 +67,5 @@ safety: {}    # defaults: README.md, "Safety supervisor" (`dbw-bridge check-conf
 # (docs/bench.md, tools/bench_sim) measured on the simulated reference vehicle:
 control:
   max_jerk: 4.0                       # [m/s^3] 2.0 lags launches by ~0.5 s behind a 1.5 m/s^2 target
-  pedal_min_dwell_time: 0.2           # [s] 0.5 holds coasting for 0.5 s at every launch before throttle
   low_speed_pid_conf: {kp: 3.0}       # 2.0
   high_speed_pid_conf: {kp: 1.5}      # 1.0

@@ -398,9 +398,15 @@ class LonController:
             # 6. pedal choice and the calibration lookup
             coast = table.coast_acceleration(speed_lookup)
             pedal = pedal_transition(self._pedal, accel_cmd, coast, self._pedal_time, conf)
+            launch = mode == LonMode.LAUNCH
+            if (launch and pedal == PedalMode.THROTTLE and self._pedal == PedalMode.COAST
+                    and self._previous_brake - conf.standstill_release_rate * dt > 0.0):
+                pedal = PedalMode.COAST  # the hold's brake is still being released: throttle after it
             if pedal != self._pedal:
                 self._pedal = pedal
-                self._pedal_time = 0.0
+                # releasing the standstill hold is no pedal decision either: the coasting it
+                # passes through keeps the handover to the throttle free of the dwell time
+                self._pedal_time = math.inf if launch and pedal == PedalMode.COAST else 0.0
             calibration_value = table.lookup(speed_lookup, accel_cmd)
             if pedal == PedalMode.THROTTLE:
                 throttle = calibration_value if calibration_value > conf.throttle_deadzone else conf.throttle_deadzone

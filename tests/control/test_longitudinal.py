@@ -234,6 +234,24 @@ def test_launch_releases_the_brake_smoothly_then_throttles() -> None:
     assert throttles[-1] > 0.0
 
 
+@pytest.mark.parametrize("dwell", [0.2, 0.5, 1.0])
+def test_launch_throttles_once_the_hold_brake_is_released_whatever_the_dwell(dwell: float) -> None:
+    # leaving the hold passes through coasting; that is no pedal decision, so the pedal dwell
+    # must not hold the throttle back after the release ramp (the car would coast, or roll
+    # back on a slope, for up to pedal_min_dwell_time)
+    conf = LonControllerConf(vehicle_max_speed=10.0, pedal_min_dwell_time=dwell)
+    ctl = LonController(conf, TABLE)
+    ctl.compute(LonState(0.0), LonTarget(0.0), DT)
+    cmds = [ctl.compute(LonState(0.0), LonTarget(0.0, accel_mps2=1.5), DT) for _ in range(100)]
+    released = next(k for k, c in enumerate(cmds) if c.brake_pct == 0.0)
+    first_throttle = next(k for k, c in enumerate(cmds) if c.throttle_pct > 0.0)
+    # the ramp itself is untouched: 30 % at 150 %/s is gone after 0.2 s
+    assert released == round(30.0 / (150.0 * DT)) - 1
+    assert all(c.brake_pct == pytest.approx(30.0 - 150.0 * DT * (k + 1)) for k, c in enumerate(cmds[:released]))
+    assert first_throttle == released
+    assert all(c.throttle_pct == 0.0 or c.brake_pct == 0.0 for c in cmds)
+
+
 def test_hill_start_begins_from_the_hill_holding_command() -> None:
     pitch = 0.08
     ctl = LonController(LonControllerConf(vehicle_max_speed=10.0), TABLE)
