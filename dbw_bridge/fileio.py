@@ -10,14 +10,44 @@ from pathlib import Path
 from typing import IO
 
 
+def current_umask() -> int:
+    """The process umask, read without changing it where the kernel reports it (Linux 4.7+).
+
+    ``os.umask`` can only be read by setting it, which would briefly give files
+    that another thread creates meanwhile the wrong mode; it is the fallback.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
+
+
 def _mode_for(path: Path) -> int:
     """The replaced file's mode, or what ``open()`` would give a new file (0666 less the umask)."""
     try:
         return path.stat().st_mode & 0o7777
     except FileNotFoundError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
+        return 0o666 & ~current_umask()
+
+
+def _sync_directory(directory: Path) -> None:
+    """Make a rename in ``directory`` durable (best effort: not every platform can open a directory)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 @contextlib.contextmanager
@@ -25,7 +55,8 @@ def atomic_write(path: str | Path, mode: str = "w", newline: str | None = "") ->
     """Open a temporary file beside ``path``; on success rename it onto ``path``.
 
     On an exception the temporary file is removed and ``path`` is left as it
-    was, so a reader never sees a partial result.
+    was, so a reader never sees a partial result. The file and the rename are
+    synced to disk, so a power cut right after does not lose either.
     """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
@@ -37,6 +68,7 @@ def atomic_write(path: str | Path, mode: str = "w", newline: str | None = "") ->
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
+        _sync_directory(path.parent)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)

@@ -7,7 +7,8 @@ import stat
 
 import pytest
 
-from dbw_bridge.fileio import atomic_write
+from dbw_bridge import fileio
+from dbw_bridge.fileio import atomic_write, current_umask
 
 
 def test_written_on_success_with_umask_mode(tmp_path):
@@ -31,3 +32,30 @@ def test_nothing_written_and_old_file_kept_on_error(tmp_path):
             raise RuntimeError("boom")
     assert target.read_text() == "old\n"
     assert os.listdir(tmp_path) == ["out.csv"]
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002, 0o000])
+def test_current_umask_is_read_without_setting_it(monkeypatch, umask):
+    old = os.umask(umask)
+    try:
+        calls = []
+        real = os.umask
+        monkeypatch.setattr(fileio.os, "umask", lambda m: calls.append(m) or real(m))
+        assert current_umask() == umask
+        if os.path.exists("/proc/self/status"):  # Linux: read from the kernel, the umask never changes
+            assert calls == []
+    finally:
+        monkeypatch.undo()
+        os.umask(old)
+
+
+def test_new_file_gets_the_mode_open_would_give(tmp_path):
+    old = os.umask(0o077)
+    try:
+        with atomic_write(tmp_path / "a.log") as handle:
+            handle.write("x")
+        with open(tmp_path / "b.log", "w") as handle:
+            handle.write("x")
+        assert stat.S_IMODE((tmp_path / "a.log").stat().st_mode) == stat.S_IMODE((tmp_path / "b.log").stat().st_mode) == 0o600
+    finally:
+        os.umask(old)
