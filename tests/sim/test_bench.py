@@ -98,6 +98,33 @@ def test_reverse_manoeuvre_drives_both_ways(tmp_path_factory: pytest.TempPathFac
     assert len(result.metrics["stop_errors_m"]) == 2
 
 
+def _bench_sim_tool():
+    """tools/bench_sim.py as a module (registered: its dataclasses look their module up)."""
+    import importlib.util
+    if "bench_sim_tool" not in sys.modules:
+        path = Path(__file__).resolve().parents[2] / "tools" / "bench_sim.py"
+        spec = importlib.util.spec_from_file_location("bench_sim_tool", path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["bench_sim_tool"] = module
+        spec.loader.exec_module(module)  # type: ignore[union-attr]
+    return sys.modules["bench_sim_tool"]
+
+
+@pytest.mark.parametrize("name", ["urban", "e2e_burst", "driver_override"])
+def test_a_fresh_bridge_fed_the_bus_log_sends_the_benchs_frames(name: str,
+                                                                 tmp_path_factory: pytest.TempPathFactory) -> None:
+    # the bench's bus.log is complete evidence of what its bridge did: the frames the bridge
+    # received, replayed into a new Bridge, give back every frame it sent, byte for byte
+    # (what tools/bench_sim times as the core's own cost)
+    from dbw_bridge.config import load_config
+    result = _result(name, tmp_path_factory)
+    config = load_config(result.scenario.config)
+    cost = _bench_sim_tool().bridge_core_cost(result.out_dir / "bus.log", config, repeat=1)
+    assert cost.identical
+    assert cost.cycles == round(SHORT[name] / config.cycle_time) + 1
+    assert cost.frames > 3 * cost.cycles
+
+
 def test_same_seed_same_bus_log(tmp_path: Path) -> None:
     scenario = load_scenario(SCENARIO_DIR / "e2e_burst.yaml").with_overrides(seed=3)
     a = run_bench(scenario, tmp_path / "a", duration=21.0, write_report=False)
