@@ -399,8 +399,9 @@ class LonController:
             coast = table.coast_acceleration(speed_lookup)
             pedal = pedal_transition(self._pedal, accel_cmd, coast, self._pedal_time, conf)
             launch = mode == LonMode.LAUNCH
-            if (launch and pedal == PedalMode.THROTTLE and self._pedal == PedalMode.COAST
-                    and self._previous_brake - conf.standstill_release_rate * dt > 0.0):
+            # the hold's brake as the launch releases it this step
+            release = self._previous_brake - conf.standstill_release_rate * dt if launch else 0.0
+            if release > 0.0 and pedal == PedalMode.THROTTLE and self._pedal == PedalMode.COAST:
                 pedal = PedalMode.COAST  # the hold's brake is still being released: throttle after it
             if pedal != self._pedal:
                 self._pedal = pedal
@@ -422,15 +423,13 @@ class LonController:
                 throttle = brake = 0.0
             if gear == Gear.NEUTRAL:
                 throttle = 0.0
-            if mode == LonMode.LAUNCH:
+            if launch:
                 if pedal == PedalMode.THROTTLE:
                     self._launch_done = True
+                elif release > brake:
+                    brake = release
                 else:
-                    ramp = self._previous_brake - conf.standstill_release_rate * dt
-                    if ramp > brake:
-                        brake = ramp
-                    else:
-                        self._launch_done = True
+                    self._launch_done = True
             else:
                 self._launch_done = False
             if saturation == 0:
