@@ -4,15 +4,13 @@ malformed input, Ctrl-C, atomic outputs, the real RAV4 log, and playing onto a b
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import can
 import pytest
 
-from paths import RAV4_DIR, REFERENCE_CONFIG, REPO
+from paths import RAV4_DIR, REFERENCE_CONFIG, REPO, load_tool
 
 from dbw_bridge.canlog import CandumpReader, Frame, open_log
 from dbw_bridge.cli import main
@@ -22,10 +20,7 @@ from dbw_bridge.codec import DbcCodec
 from dbw_bridge.errors import EncodeError, LogFormatError
 from dbw_bridge.replay import ReplayOptions, cycle_columns, play_to_bus, replay
 
-_spec = importlib.util.spec_from_file_location("bench_replay_gen", REPO / "tools" / "bench_replay_gen.py")
-gen = importlib.util.module_from_spec(_spec)
-sys.modules["bench_replay_gen"] = gen
-_spec.loader.exec_module(gen)  # type: ignore[union-attr]
+gen = load_tool("bench_replay_gen")
 
 OUTPUTS = ("commands.log", "signals.csv", "summary.json")
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import can
 import pytest
+from paths import load_tool
 
 from dbw_bridge.canlog import CandumpReader
 from dbw_bridge.cli import main
@@ -98,18 +99,6 @@ def test_reverse_manoeuvre_drives_both_ways(tmp_path_factory: pytest.TempPathFac
     assert len(result.metrics["stop_errors_m"]) == 2
 
 
-def _bench_sim_tool():
-    """tools/bench_sim.py as a module (registered: its dataclasses look their module up)."""
-    import importlib.util
-    if "bench_sim_tool" not in sys.modules:
-        path = Path(__file__).resolve().parents[2] / "tools" / "bench_sim.py"
-        spec = importlib.util.spec_from_file_location("bench_sim_tool", path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["bench_sim_tool"] = module
-        spec.loader.exec_module(module)  # type: ignore[union-attr]
-    return sys.modules["bench_sim_tool"]
-
-
 @pytest.mark.parametrize("name", ["urban", "e2e_burst", "driver_override"])
 def test_a_fresh_bridge_fed_the_bus_log_sends_the_benchs_frames(name: str,
                                                                  tmp_path_factory: pytest.TempPathFactory) -> None:
@@ -119,7 +108,7 @@ def test_a_fresh_bridge_fed_the_bus_log_sends_the_benchs_frames(name: str,
     from dbw_bridge.config import load_config
     result = _result(name, tmp_path_factory)
     config = load_config(result.scenario.config)
-    cost = _bench_sim_tool().bridge_core_cost(result.out_dir / "bus.log", config, repeat=1)
+    cost = load_tool("bench_sim").bridge_core_cost(result.out_dir / "bus.log", config, repeat=1)
     assert cost.identical
     assert cost.cycles == round(SHORT[name] / config.cycle_time) + 1
     assert cost.frames > 3 * cost.cycles
