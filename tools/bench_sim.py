@@ -61,11 +61,17 @@ class CoreCost:
     cycles: int
     frames: int
     cpu_s: float
+    cycle_time: float  # the bridge's control period [s]
     identical: bool  # its frames equal the bridge's frames in the bench's bus.log
 
     @property
     def us_per_cycle(self) -> float:
         return self.cpu_s / self.cycles * 1e6
+
+    @property
+    def rtf_ceiling(self) -> float:
+        """The real-time factor the core alone allows: simulated time over its CPU time."""
+        return self.cycles * self.cycle_time / self.cpu_s
 
 
 def bridge_core_cost(bus_log: Path, config: BridgeConfig, tick_s: float = 0.001, repeat: int = 3) -> CoreCost:
@@ -115,7 +121,7 @@ def bridge_core_cost(bus_log: Path, config: BridgeConfig, tick_s: float = 0.001,
         finally:
             gc.unfreeze()
     got = [(m.arbitration_id, bytes(m.data)) for frames in sent for m in frames]
-    return CoreCost(len(sent), len(schedule) - len(sent), best, got == expected)
+    return CoreCost(len(sent), len(schedule) - len(sent), best, config.cycle_time, got == expected)
 
 
 def _table(rows: list[tuple[str, ...]], markdown: bool) -> str:
@@ -186,10 +192,11 @@ def goal_table(args: argparse.Namespace) -> int:
             failed += not ok
             if core is not None:
                 total = result.metrics["cpu_s"] / core.cycles * 1e6
-                cycle_time = result.metrics["duration_s"] / core.cycles
-                ceiling = cycle_time / (core.cpu_s / core.cycles)
-                rows.append(("CPU per 10 ms cycle, whole loop", label, f"{total:.0f} us", f"<= {cycle_time / RTF_GOAL * 1e6:.0f} us", ""))
-                rows.append(("... of it the bridge core alone", label, f"{core.us_per_cycle:.0f} us (RTF ceiling {ceiling:.0f}x)",
+                period = f"{core.cycle_time * 1e3:g} ms"
+                rows.append((f"CPU per {period} cycle, whole loop", label, f"{total:.0f} us",
+                             f"<= {core.cycle_time / RTF_GOAL * 1e6:.0f} us", ""))
+                rows.append(("... of it the bridge core alone", label,
+                             f"{core.us_per_cycle:.0f} us (RTF ceiling {core.rtf_ceiling:.0f}x)",
                              "", "" if core.identical else "MISMATCH"))
                 rows.append(("... the rest (sim, network, outputs)", label, f"{total - core.us_per_cycle:.0f} us", "", ""))
     print()
