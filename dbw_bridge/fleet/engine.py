@@ -14,6 +14,13 @@ A worker that dies during a task (killed, out of memory) is the scheduler's to
 handle: it runs the task again elsewhere, up to its ``allowed-failures``
 (default 3); after that the task is reported as failed with the reason.
 
+The embedded cluster runs with :data:`EMBEDDED_ENGINE_CONFIG`: Dask's own
+monitors (the workers' stack sampler, the 20 ms event-loop tick of every
+server, the system and memory monitors) turned down to what a cluster without
+a dashboard needs. On a 2-core laptop they took about 12 % of a core beside
+two busy workers, CPU the tasks need (docs/fleet.md, "What bounds the
+scaling"). A key the user set in their Dask configuration is left as they set it.
+
 ``distributed`` is imported only here and only when a fleet command runs, so
 the single-log replay and the single bench run never load it.
 """
@@ -31,8 +38,9 @@ from typing import Any
 
 from dbw_bridge.errors import FleetError, MissingExtra
 
-__all__ = ["LOCALHOST", "TaskOutcome", "TaskRun", "available_cores", "dask_runner", "open_client",
-           "require_distributed", "run_sequential", "run_tasks", "sequential_runner"]
+__all__ = ["EMBEDDED_ENGINE_CONFIG", "LOCALHOST", "TaskOutcome", "TaskRun", "available_cores", "dask_runner", "open_client",
+           "embedded_engine_config", "require_distributed", "run_sequential", "run_tasks",
+           "sequential_runner"]
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +48,23 @@ log = logging.getLogger(__name__)
 LOCALHOST = "127.0.0.1"
 #: How long a ``--scheduler`` run waits for a first worker [s].
 WORKER_WAIT_S = 30.0
+
+#: Dask settings of the embedded cluster (scheduler, nannies and workers read them as they start), each
+#: a default of ``distributed`` turned down; none of what they feed is used without a dashboard:
+EMBEDDED_ENGINE_CONFIG: dict[str, Any] = {
+    # the workers' statistical profiler: a stack sample of the task thread every 10 ms (taking the GIL
+    # from it), for the dashboard's profile page; 1.5-4 % of a core per worker
+    "distributed.worker.profile.enabled": False,
+    # every server's event-loop health check (scheduler, each nanny, each worker): 20 ms by default, 50
+    # wake-ups a second each; at 500 ms (Dask's own test setting) a loop blocked for 3 s is still reported
+    "distributed.admin.tick.interval": "500ms",
+    # psutil readings of CPU, memory, network and host disk counters for the dashboard's graphs (0.5 s)
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.system-monitor.disk": False,
+    # the nannies' and workers' memory checks (spill, pause, restart a worker over its share): 100 ms
+    # by default; a replay or a bench run holds a flat few tens of MiB, and 0.5 s still catches a runaway
+    "distributed.worker.memory.monitor-interval": "500ms",
+}
 
 #: ``progress(done, failed, running, total)``: after every finished task (done counts the failed ones).
 ProgressFn = Callable[[int, int, int, int], None]
@@ -62,14 +87,31 @@ def available_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def embedded_engine_config() -> dict[str, Any]:
+    """The keys of :data:`EMBEDDED_ENGINE_CONFIG` the user has not set: in neither their Dask YAML files nor
+    ``DASK_*`` variables, and still at ``distributed``'s default (not changed by ``dask.config.set``)."""
+    import dask.config
+
+    unset = object()
+    defaults = dask.config.merge(*dask.config.defaults)
+    user = dask.config.collect()  # the user's YAML files and DASK_* environment variables
+    return {key: value for key, value in EMBEDDED_ENGINE_CONFIG.items()
+            if dask.config.get(key, unset, config=user) is unset
+            and dask.config.get(key, None) == dask.config.get(key, None, config=defaults)}
+
+
 @contextlib.contextmanager
-def open_client(jobs: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+def open_client(jobs: int | None = None, scheduler: str | None = None,
+                engine_config: dict[str, Any] | None = None) -> Iterator[Any]:
     """A ``distributed.Client``: on ``scheduler`` (an address such as ``tcp://10.0.0.5:8786``) or on an
     embedded ``LocalCluster`` of ``jobs`` worker processes (default: the cores available).
 
-    The embedded cluster binds scheduler, nannies and workers to 127.0.0.1 and
-    starts no dashboard. Closing the context closes the client and, for the
-    embedded cluster, stops its processes.
+    The embedded cluster binds scheduler, nannies and workers to 127.0.0.1,
+    starts no dashboard and runs with :func:`embedded_engine_config` (or
+    ``engine_config``, Dask settings; ``{}`` for Dask's own defaults, the
+    baseline of ``tools/bench_fleet``). A ``scheduler``'s cluster is its
+    operator's: nothing is set there. Closing the context closes the client
+    and, for the embedded cluster, stops its processes.
 
     :raises MissingExtra: ``distributed`` is not installed.
     :raises FleetError: the scheduler cannot be reached, or no worker joins it within 30 s.
@@ -93,11 +135,14 @@ def open_client(jobs: int | None = None, scheduler: str | None = None) -> Iterat
         else:
             # dashboard_address=None turns the dashboard off, but the scheduler still serves its
             # health and metrics routes, by default on port 8787: on a free port of 127.0.0.1 instead
-            cluster = distributed.LocalCluster(
-                processes=True, n_workers=jobs or available_cores(), threads_per_worker=1,
-                host=LOCALHOST, dashboard_address=None, worker_dashboard_address=None,
-                scheduler_kwargs={"dashboard_address": f"{LOCALHOST}:0"},
-                preload=["dbw_bridge.fleet.worker_setup"])  # workers leave Ctrl-C to this process
+            import dask.config
+
+            with dask.config.set(embedded_engine_config() if engine_config is None else engine_config):
+                cluster = distributed.LocalCluster(
+                    processes=True, n_workers=jobs or available_cores(), threads_per_worker=1,
+                    host=LOCALHOST, dashboard_address=None, worker_dashboard_address=None,
+                    scheduler_kwargs={"dashboard_address": f"{LOCALHOST}:0"},
+                    preload=["dbw_bridge.fleet.worker_setup"])  # workers leave Ctrl-C to this process
             stack.callback(cluster.close)
             client = distributed.Client(cluster, set_as_default=False)
             stack.callback(client.close)

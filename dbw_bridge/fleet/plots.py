@@ -80,8 +80,10 @@ def write_fleet_png(rows: Sequence[dict[str, Any]], path: Path, flag_names: Sequ
     n = len(shown)
     height = min(4.0 + 0.28 * n, 30.0)
     columns = [len(flags) + 1.0, max(len(messages), 1) * 0.8 + 1.0, 4.0]
+    # The log names are ticks of the first panel only (the others share its rows through the y limits):
+    # tick objects and their layout are most of the drawing time, so none are made that would not show.
     fig, axes = plt.subplots(1, 3, figsize=(max(12.0, 0.55 * sum(columns) + 4), height),
-                             gridspec_kw={"width_ratios": columns}, constrained_layout=True, sharey=True)
+                             gridspec_kw={"width_ratios": columns}, constrained_layout=True)
     _count_matrix(axes[0], [[(r["faults"] or {}).get(f, 0) for f in flags] for r in shown], flags, "Oranges")
     axes[0].set_yticks(range(n), labels, fontsize=8)
     for tick, r in zip(axes[0].get_yticklabels(), shown):
@@ -95,9 +97,11 @@ def write_fleet_png(rows: Sequence[dict[str, Any]], path: Path, flag_names: Sequ
         for i, r in enumerate(shown):
             if r["status"] not in ("ok", "partial"):
                 ax.axhspan(i - 0.5, i + 0.5, color="#bdbdbd", zorder=3)
-        ax.set_yticks([i + 0.5 for i in range(n - 1)], minor=True)
-        ax.grid(axis="y", which="minor", color="white", lw=1.5)
-        ax.tick_params(axis="y", which="minor", length=0)
+        # white lines between the rows (one collection, not a minor tick per row)
+        ax.hlines([i + 0.5 for i in range(n - 1)], 0, 1, transform=ax.get_yaxis_transform(), color="white",
+                  lw=1.5, zorder=2)
+    for ax in axes[1:]:
+        ax.set_yticks([])
     if any(r["status"] not in ("ok", "partial") for r in shown):
         axes[0].text(0.99, 0.01, "grey: not replayed (see fleet.csv)", transform=axes[0].transAxes, ha="right",
                      va="bottom", fontsize=7, color="#636363")

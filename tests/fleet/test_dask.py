@@ -25,7 +25,16 @@ distributed = pytest.importorskip("distributed")
 from fleet_helpers import CONFIG, make_log, tree_bytes  # noqa: E402
 
 from dbw_bridge.cli import main  # noqa: E402
-from dbw_bridge.fleet.engine import LOCALHOST, TaskRun, dask_runner, open_client, run_tasks, sequential_runner  # noqa: E402
+from dbw_bridge.fleet.engine import (  # noqa: E402
+    EMBEDDED_ENGINE_CONFIG,
+    LOCALHOST,
+    TaskRun,
+    dask_runner,
+    embedded_engine_config,
+    open_client,
+    run_tasks,
+    sequential_runner,
+)
 from dbw_bridge.fleet.logs import find_logs  # noqa: E402
 from dbw_bridge.fleet.replays import fleet_replay  # noqa: E402
 from dbw_bridge.fleet.sweep_file import load_sweep  # noqa: E402
@@ -130,6 +139,47 @@ def test_the_embedded_cluster_listens_on_localhost_only(local_client):
     pids = [os.getpid()] + [p.pid for p in psutil.Process().children(recursive=True)]
     assert listening_addresses(pids) == {LOCALHOST}
     assert set(local_client.nthreads().values()) == {1}
+
+
+def _engine_state(dask_worker: Any = None, dask_scheduler: Any = None) -> dict[str, Any]:
+    """A server's periodic callbacks [ms] (no "profile": the workers' stack sampler is off)."""
+    server = dask_worker if dask_worker is not None else dask_scheduler
+    return {name: pc.callback_time for name, pc in server.periodic_callbacks.items()}
+
+
+def test_the_embedded_cluster_runs_with_dask_monitors_turned_down(local_client):
+    workers = list(local_client.run(_engine_state).values())
+    assert len(workers) == 2
+    for callbacks in workers:
+        assert "profile" not in callbacks and "profile-cycle" not in callbacks
+        assert callbacks["tick"] == 500 and callbacks["monitor"] == 2000
+        assert callbacks["memory_monitor"] == 500
+    assert local_client.run_on_scheduler(_engine_state)["tick"] == 500
+    nannies = local_client.cluster.workers.values()
+    assert [n.periodic_callbacks["memory_monitor"].callback_time for n in nannies] == [500, 500]
+    assert set(local_client.run(lambda: __import__("dask").config.get("distributed.admin.system-monitor.disk"))
+               .values()) == {False}
+
+
+def test_the_engine_config_leaves_alone_what_the_user_set(monkeypatch):
+    import dask
+
+    assert embedded_engine_config() == EMBEDDED_ENGINE_CONFIG
+    monkeypatch.setenv("DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "True")  # the default value, set on purpose
+    assert "distributed.worker.profile.enabled" not in embedded_engine_config()
+    monkeypatch.delenv("DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED")
+    with dask.config.set({"distributed.admin.tick.interval": "50ms"}):
+        kept = embedded_engine_config()
+    assert "distributed.admin.tick.interval" not in kept
+    assert kept == {k: v for k, v in EMBEDDED_ENGINE_CONFIG.items() if k != "distributed.admin.tick.interval"}
+
+
+def test_an_empty_engine_config_gives_dasks_defaults():
+    """The baseline of tools/bench_fleet: the embedded cluster as Dask would start it."""
+    with open_client(jobs=1, engine_config={}) as client:
+        client.wait_for_workers(1, timeout=60)
+        (callbacks,) = client.run(_engine_state).values()
+    assert callbacks["profile"] == 10 and callbacks["tick"] == 20 and callbacks["memory_monitor"] == 100
 
 
 def test_local_cluster_outputs_are_those_of_the_runs_alone(work, alone, local_client):
