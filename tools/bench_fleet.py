@@ -11,22 +11,29 @@ Two workloads, each the real task functions of ``dbw-bridge replay --jobs`` and
 Contenders, side by side in this run, each ``--repeat`` times interleaved (the
 median counts): ``sequential`` (the same task functions one after the other in
 this process, no Dask: the plain sequential run), ``dask 1 worker`` and ``dask N
-workers`` (embedded LocalClusters on 127.0.0.1, started once before the runs;
-their start-up is reported on its own, not counted in the throughput), and
-``dask N workers, quiet`` (the same with Dask's per-process monitors turned
-down: no stack profiler in the workers, the system monitor every 2 s without
-disk counters; ``QUIET_ENGINE``), to see whether the engine's own threads are
-what costs the scaling. For each Dask contender the CPU time of this process
-(client, scheduler, nannies, the fleet summary) and of the worker processes is
-reported beside the wall time: on 2 cores this process's CPU competes with the
-workers'.
+workers`` (embedded LocalClusters on 127.0.0.1 as ``--jobs`` starts them, with
+the runner's engine settings, ``EMBEDDED_ENGINE_CONFIG``), and the same two
+with Dask's own defaults (``, Dask defaults``: the engine as it was before those
+settings, the baseline). Each cluster is started once before the runs; its
+start-up (the worker processes, and the imports a worker's first task would
+do) is reported on its own, with its close, and in a whole-command figure
+(start-up + run + close).
+
+For each Dask contender the CPU time is split by where it is spent: the task
+threads of the workers (the work), the rest of the worker processes (Dask's
+event loop, heartbeats, monitors), the main thread of this process (config,
+waiting, the fleet summary and fleet.png) and its other threads (the embedded
+scheduler, the nannies and the client's event loop). On 2 cores every second
+of CPU outside the task threads is taken from the tasks: the total CPU per
+task against the sequential run's is the overhead that bounds the scaling,
+and it can be read on a loaded machine, where the wall-time ratios cannot.
 
 Goals (issue 14): N=2 workers give at least 1.7x the 1-worker throughput for
 both workloads (needs an idle 2-core machine: on a shared one the ratio
-measures the other jobs); the 1-worker run within 10 % of the sequential run
-(the engine's overhead per task). Also measured for planning: CPU and wall
-time per task, the scheduler's cost per task (1,000 empty tasks), the peak
-RSS of each worker process.
+measures the other jobs, and the output says so); the 1-worker run within
+10 % of the sequential run (the engine's overhead per task). Also measured for
+planning: CPU and wall time per task, the scheduler's cost per task (1,000
+empty tasks), the peak RSS of each worker process.
 """
 
 from __future__ import annotations
@@ -59,12 +66,13 @@ from dbw_bridge.sim.memory import peak_rss_kb  # noqa: E402
 CONFIG = ROOT / "configs" / "reference.yaml"
 GOAL_SCALING = 1.7
 GOAL_OVERHEAD = 0.10
-#: Dask settings of the "quiet" contender: the workers' statistical profiler (a stack sample every 10 ms,
-#: taking the GIL from the task thread) off; the system monitor (psutil, with disk counters, every 0.5 s
-#: in the scheduler and in each worker) every 2 s and without disk counters. None of it is used without a
-#: dashboard.
-QUIET_ENGINE = {"distributed.worker.profile.enabled": False, "distributed.admin.system-monitor.disk": False,
-                "distributed.admin.system-monitor.interval": "2s"}
+#: The engine settings of the baseline contenders: Dask's own defaults (what the embedded cluster ran with before).
+DASK_DEFAULTS: dict[str, Any] = {}
+#: The modules a worker's first task imports (counted in the start-up here, in the first task of a CLI run).
+TASK_MODULES = ("dbw_bridge.fleet.replays", "dbw_bridge.fleet.sweeps")
+#: CPU classes, in print order: (key, column heading).
+CPU_CLASSES = (("tasks", "tasks"), ("worker_engine", "worker eng"), ("client_main", "client main"),
+               ("client_engine", "client eng"))
 
 
 def _noop(x: int) -> int:
@@ -73,6 +81,22 @@ def _noop(x: int) -> int:
 
 def _worker_peak_rss_mib() -> float:
     return peak_rss_kb() / 1024.0
+
+
+def _import_task_modules() -> None:
+    import importlib
+
+    for name in TASK_MODULES:
+        importlib.import_module(name)
+
+
+def _worker_cpu() -> tuple[float, float]:
+    """(task threads, the rest of the process) CPU time [s] of the worker process this runs in."""
+    import threading
+
+    tasks = sum(time.clock_gettime(time.pthread_getcpuclockid(t.ident)) for t in threading.enumerate()
+                if "Dask-Default-Threads" in t.name and t.ident is not None)
+    return tasks, time.process_time() - tasks
 
 
 def _sweep_file(path: Path, variants: int, duration: float) -> Path:
@@ -84,22 +108,45 @@ def _sweep_file(path: Path, variants: int, duration: float) -> Path:
     return path
 
 
-def _cpu_of(pids: list[int]) -> float:
-    """User + system CPU time [s] of the processes ``pids`` (Linux /proc)."""
-    total = 0.0
-    tick = os.sysconf("SC_CLK_TCK")
-    for pid in pids:
-        with open(f"/proc/{pid}/stat") as handle:
-            fields = handle.read().rpartition(")")[2].split()
-        total += (int(fields[11]) + int(fields[12])) / tick
-    return total
+@dataclasses.dataclass
+class Run:
+    """One timed run: wall time and CPU time [s] per class (CPU_CLASSES)."""
+
+    wall: float
+    cpu: dict[str, float]
+
+    @property
+    def total(self) -> float:
+        return sum(self.cpu.values())
 
 
-def _timed(fn: Callable[[], Any], workers: list[int]) -> tuple[float, float, float]:
-    """Wall time, this process's CPU time and the CPU time of the ``workers`` processes of one run."""
-    wall, cpu, other = time.perf_counter(), time.process_time(), _cpu_of(workers)
+def _cpu_now(client: Any) -> dict[str, float]:
+    here_main, here_all = time.thread_time(), time.process_time()
+    tasks = worker_engine = 0.0
+    if client is not None:
+        for t, rest in client.run(_worker_cpu).values():
+            tasks += t
+            worker_engine += rest
+    return {"tasks": tasks, "worker_engine": worker_engine, "client_main": here_main,
+            "client_engine": here_all - here_main}
+
+
+def _timed(fn: Callable[[], Any], client: Any) -> Run:
+    """Wall time and CPU split of one run (for ``sequential``, client is None and the work is client_main)."""
+    before = _cpu_now(client)
+    wall = time.perf_counter()
     fn()
-    return time.perf_counter() - wall, time.process_time() - cpu, _cpu_of(workers) - other
+    wall = time.perf_counter() - wall
+    after = _cpu_now(client)
+    return Run(wall, {k: after[k] - before[k] for k in after})
+
+
+def _key(name: str) -> str:
+    return name.replace(" ", "_").replace(",", "")
+
+
+def _verdict(met: bool) -> str:
+    return "met" if met else "NOT met"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -110,110 +157,146 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds per variant (default: 30)")
     parser.add_argument("--workers", type=int, default=2, help="N, the workers of the scaled run (default: 2)")
     parser.add_argument("--repeat", type=int, default=3, help="runs per contender; the median counts (default: 3)")
+    parser.add_argument("--workloads", default="replay,sweep", help="replay, sweep or both (default: replay,sweep)")
+    parser.add_argument("--no-baseline", action="store_true",
+                        help="leave out the two contenders with Dask's default engine settings")
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
+    chosen = [w.strip() for w in args.workloads.split(",") if w.strip()]
+    if not chosen or set(chosen) - {"replay", "sweep"}:
+        parser.error(f"--workloads {args.workloads}: replay, sweep or both")
 
     figures: dict[str, Any] = {"cores": len(os.sched_getaffinity(0)), "load_before": os.getloadavg()[0]}
+    scaled = f"dask {args.workers} workers" if args.workers > 1 else "dask 1 worker"
     with tempfile.TemporaryDirectory(prefix="bench_fleet.") as tmp_text:
         tmp = Path(tmp_text)
         start = time.perf_counter()
         (tmp / "logs").mkdir()
-        for i in range(args.logs):
+        for i in range(args.logs if "replay" in chosen else 0):
             generate_reference_log(tmp / "logs" / f"drive_{i:03d}.log", args.log_seconds, seed=i)
-        logs = find_logs([str(tmp / "logs")])
+        logs = find_logs([str(tmp / "logs")]) if "replay" in chosen else []
         spec = load_sweep(_sweep_file(tmp / "sweep.yaml", args.variants, args.duration))
         spec = dataclasses.replace(spec, variants=spec.variants[: args.variants])
-        print(f"replay: {len(logs)} logs x {args.log_seconds:g} s of bus; sweep: {len(spec.variants)} variants of "
-              f"urban x {args.duration:g} s simulated (inputs made in {time.perf_counter() - start:.1f} s); "
-              f"{figures['cores']} cores, load average {figures['load_before']:.1f}")
+        print(f"replay: {len(logs)} logs x {args.log_seconds:g} s of bus; sweep: "
+              f"{len(spec.variants) if 'sweep' in chosen else 0} variants of urban x {args.duration:g} s simulated "
+              f"(inputs made in {time.perf_counter() - start:.1f} s); {figures['cores']} cores, "
+              f"load average {figures['load_before']:.1f}")
 
-        workloads: dict[str, Callable[[Any, Path], Any]] = {
+        all_workloads: dict[str, Callable[[Any, Path], Any]] = {
             "replay": lambda run, out: fleet_replay(logs, CONFIG, out, ReplayOptions(), run),
             "sweep": lambda run, out: run_sweep(spec, out, run, write_report=False),
         }
-        clusters: dict[str, Any] = {}
-        worker_pids: dict[str, list[int]] = {"sequential": []}
-        stack = []
-        import dask
-
-        for n, quiet in sorted({(1, False), (args.workers, False), (args.workers, True)}):
-            name = f"dask {n} worker{'s' if n > 1 else ''}" + (", quiet" if quiet else "")
-            t0 = time.perf_counter()
-            with dask.config.set(QUIET_ENGINE if quiet else {}):  # read when the cluster starts
-                context = open_client(jobs=n)
-                client = context.__enter__()
-            stack.append(context)
-            client.wait_for_workers(n, timeout=120)
-            clusters[name] = client
-            worker_pids[name] = sorted(client.run(os.getpid).values())
-            figures[f"cluster_start_s_{name.replace(' ', '_').replace(',', '')}"] = time.perf_counter() - t0
-        try:
-            contenders: dict[str, Any] = {"sequential": sequential_runner()}
-            contenders.update({name: dask_runner(c) for name, c in clusters.items()})
-            times: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
-            for r in range(args.repeat):
-                for workload, run_workload in workloads.items():
-                    for name, run in contenders.items():
-                        out = tmp / f"{workload}-{name.replace(' ', '_').replace(',', '')}-{r}"
+        workloads = {w: all_workloads[w] for w in chosen}
+        tasks = {"replay": len(logs), "sweep": len(spec.variants)}
+        engines = [("", None)] + ([] if args.no_baseline else [(", Dask defaults", DASK_DEFAULTS)])
+        dask_contenders = {f"dask {n} worker{'s' if n > 1 else ''}{suffix}": (n, engine)
+                           for suffix, engine in engines for n in sorted({1, args.workers})}
+        names = ["sequential", *dask_contenders]
+        times: dict[tuple[str, str], list[Run]] = {}
+        startup: dict[str, list[float]] = {name: [] for name in dask_contenders}
+        closing: dict[str, list[float]] = {name: [] for name in dask_contenders}
+        for r in range(args.repeat):
+            for workload, run_workload in workloads.items():
+                for name in names:
+                    out = tmp / f"{workload}-{_key(name)}-{r}"
+                    if name == "sequential":
                         times.setdefault((workload, name), []).append(
-                            _timed(lambda: run_workload(run, out), worker_pids[name]))
-            client = clusters[f"dask {args.workers} workers" if args.workers > 1 else "dask 1 worker"]
-            t0 = time.perf_counter()
-            run_tasks(client, _noop, list(range(1000)), "noop")
-            figures["scheduler_s_per_task"] = (time.perf_counter() - t0) / 1000
-            figures["worker_peak_rss_mib"] = sorted(client.run(_worker_peak_rss_mib).values())
-        finally:
-            for context in reversed(stack):
-                context.__exit__(None, None, None)
+                            _timed(lambda: run_workload(sequential_runner(), out), None))
+                        continue
+                    # a cluster per run, closed before the next contender runs: an idle cluster's scheduler,
+                    # nannies and workers still take CPU, and on 2 cores that is CPU the running one lacks
+                    n, engine = dask_contenders[name]
+                    t0 = time.perf_counter()
+                    with open_client(jobs=n, engine_config=engine) as client:
+                        client.wait_for_workers(n, timeout=120)
+                        client.run(_import_task_modules)
+                        startup[name].append(time.perf_counter() - t0)
+                        times.setdefault((workload, name), []).append(
+                            _timed(lambda: run_workload(dask_runner(client), out), client))
+                        t0 = time.perf_counter()
+                        if r == 0 and workload == chosen[0] and name == scaled:
+                            t1 = time.perf_counter()
+                            run_tasks(client, _noop, list(range(1000)), "noop")
+                            figures["scheduler_s_per_task"] = (time.perf_counter() - t1) / 1000
+                            figures["worker_peak_rss_mib"] = sorted(client.run(_worker_peak_rss_mib).values())
+                            t0 = time.perf_counter()
+                    closing[name].append(time.perf_counter() - t0)
+        contenders = names
+        clusters = dask_contenders
 
-    tasks = {"replay": len(logs), "sweep": len(spec.variants)}
     ok = True
-    scaled = f"dask {args.workers} workers" if args.workers > 1 else "dask 1 worker"
     for workload in workloads:
-        print(f"\n== {workload}: {tasks[workload]} tasks ==")
-        print(f"  {'contender':<24} {'wall [s]':>10} {'tasks/s':>9} {'per task [s]':>13} {'cpu here [s]':>13} "
-              f"{'cpu workers [s]':>16}   (median of {args.repeat})")
-        medians = {}
-        for (w, name), runs in times.items():
-            if w != workload:
+        n_tasks = tasks[workload]
+        print(f"\n== {workload}: {n_tasks} tasks (median of {args.repeat}; CPU [s] by where it is spent) ==")
+        print(f"  {'contender':<29} {'wall [s]':>8} {'tasks/s':>8} "
+              + " ".join(f"{h:>11}" for _, h in CPU_CLASSES) + f" {'CPU/task':>9} {'vs seq':>7}")
+        med: dict[str, dict[str, float]] = {}
+        for name in contenders:
+            runs = times[(workload, name)]
+            m = {"wall": statistics.median(x.wall for x in runs), "total": statistics.median(x.total for x in runs)}
+            m.update({k: statistics.median(x.cpu[k] for x in runs) for k, _ in CPU_CLASSES})
+            med[name] = m
+        seq_cpu = med["sequential"]["total"] / n_tasks
+        for name, m in med.items():
+            per_task = m["total"] / n_tasks
+            print(f"  {name:<29} {m['wall']:>8.2f} {n_tasks / m['wall']:>8.2f} "
+                  + " ".join(f"{m[k]:>11.2f}" for k, _ in CPU_CLASSES)
+                  + f" {per_task:>9.3f} {per_task / seq_cpu - 1:>+7.1%}")
+            key = f"{workload}_{_key(name)}"
+            figures[f"{key}_wall_s"] = m["wall"]
+            figures[f"{key}_cpu_s_per_task"] = per_task
+            figures.update({f"{key}_cpu_{k}_s": m[k] for k, _ in CPU_CLASSES})
+        figures[f"{workload}_cpu_s_per_task"] = seq_cpu
+        print("  (tasks: the workers' task threads; worker eng: the rest of the worker processes; client main: "
+              "this process's main thread, config, summary, PNG; client eng: its scheduler, nannies and client loop)")
+        for suffix, _ in engines:
+            one, many = f"dask 1 worker{suffix}", f"{scaled}{suffix}"
+            scaling = med[one]["wall"] / med[many]["wall"]
+            overhead = med[one]["wall"] / med["sequential"]["wall"] - 1.0
+            per_task = (med[one]["wall"] - med["sequential"]["wall"]) / n_tasks
+            engine_share = 1.0 - med[many]["tasks"] / med[many]["total"]
+            label = suffix.lstrip(", ") or "the runner's engine settings"
+            tag = _key(suffix.lstrip(", ")).lower() if suffix else ""
+            figures.update({f"{workload}_scaling{'_' + tag if tag else ''}": scaling,
+                            f"{workload}_overhead{'_' + tag if tag else ''}": overhead,
+                            f"{workload}_overhead_s_per_task{'_' + tag if tag else ''}": per_task,
+                            f"{workload}_outside_tasks_share{'_' + tag if tag else ''}": engine_share})
+            line = (f"  {label}: {args.workers} workers / 1 worker {scaling:.2f}x; 1 worker vs sequential "
+                    f"{overhead:+.1%} ({per_task * 1000:+.0f} ms per task); CPU outside the tasks with "
+                    f"{args.workers} workers {engine_share:.1%} of the total")
+            if suffix:
+                print(line + "  (baseline)")
                 continue
-            wall = statistics.median(t for t, _, _ in runs)
-            here = statistics.median(c for _, c, _ in runs)
-            workers_cpu = statistics.median(k for _, _, k in runs)
-            medians[name] = wall
-            print(f"  {name:<24} {wall:>10.2f} {tasks[w] / wall:>9.2f} {wall / tasks[w]:>13.3f} {here:>13.2f} "
-                  f"{workers_cpu:>16.2f}")
-            key = name.replace(' ', '_').replace(',', '')
-            figures[f"{workload}_{key}_cpu_here_s"] = here
-            figures[f"{workload}_{key}_cpu_workers_s"] = workers_cpu
-            figures[f"{workload}_{name.replace(' ', '_')}_wall_s"] = wall
-        seq_cpu = statistics.median(c for _, c, _ in times[(workload, "sequential")])
-        figures[f"{workload}_cpu_s_per_task"] = seq_cpu / tasks[workload]
-        scaling = medians["dask 1 worker"] / medians[scaled]
-        overhead = medians["dask 1 worker"] / medians["sequential"] - 1.0
-        per_task = (medians["dask 1 worker"] - medians["sequential"]) / tasks[workload]
-        quiet = f"{scaled}, quiet"
-        if quiet in medians:
-            figures[f"{workload}_scaling_quiet"] = medians["dask 1 worker"] / medians[quiet]
-            print(f"  {quiet} / 1 worker: {medians['dask 1 worker'] / medians[quiet]:.2f}x  (Dask's monitors "
-                  "turned down, QUIET_ENGINE)")
-        figures.update({f"{workload}_scaling": scaling, f"{workload}_overhead": overhead,
-                        f"{workload}_overhead_s_per_task": per_task})
-        met_scaling = scaling >= GOAL_SCALING
-        met_overhead = overhead <= GOAL_OVERHEAD
-        ok = ok and met_scaling and met_overhead
-        print(f"  {scaled} / 1 worker: {scaling:.2f}x  (goal >= {GOAL_SCALING}x: {'met' if met_scaling else 'NOT met'})")
-        print(f"  1 worker vs sequential: {overhead:+.1%}, {per_task * 1000:+.0f} ms per task  "
-              f"(goal <= +{GOAL_OVERHEAD:.0%}: {'met' if met_overhead else 'NOT met'})")
-        print(f"  CPU per task (sequential): {seq_cpu / tasks[workload]:.3f} s")
-    print("\ncluster start-up: " + ", ".join(
-        f"{name} {figures['cluster_start_s_' + name.replace(' ', '_').replace(',', '')]:.1f} s" for name in clusters))
+            met_scaling, met_overhead = scaling >= GOAL_SCALING, overhead <= GOAL_OVERHEAD
+            ok = ok and met_scaling and met_overhead
+            print(line)
+            print(f"    goal {args.workers} workers / 1 worker >= {GOAL_SCALING}x: {_verdict(met_scaling)}; "
+                  f"goal 1 worker vs sequential <= +{GOAL_OVERHEAD:.0%}: {_verdict(met_overhead)}")
+        if not args.no_baseline:
+            new, old = med[scaled], med[f"{scaled}, Dask defaults"]
+            print(f"  {scaled}, the runner's settings against Dask defaults: wall {old['wall'] / new['wall']:.2f}x, "
+                  f"CPU per task {new['total'] / old['total'] - 1:+.1%}, CPU outside the tasks "
+                  f"{(new['total'] - new['tasks']) / n_tasks * 1000:.0f} ms per task against "
+                  f"{(old['total'] - old['tasks']) / n_tasks * 1000:.0f} ms")
+        whole = {name: statistics.median(startup[name]) + med[name]["wall"] + statistics.median(closing[name])
+                 for name in clusters}
+        figures[f"{workload}_whole_command_s"] = whole
+        print("  whole command (start-up + run + close): " + ", ".join(
+            f"{name} {w:.1f} s" for name, w in whole.items())
+            + f"; {args.workers} workers / 1 worker {whole['dask 1 worker'] / whole[scaled]:.2f}x")
+    print("\ncluster start-up (processes and the task modules' imports), close; medians: " + ", ".join(
+        f"{name} {statistics.median(startup[name]):.1f} s, {statistics.median(closing[name]):.1f} s"
+        for name in clusters))
+    figures["cluster_start_s"] = {name: statistics.median(v) for name, v in startup.items()}
+    figures["cluster_close_s"] = {name: statistics.median(v) for name, v in closing.items()}
     print(f"scheduler and transport per task (1,000 empty tasks on {args.workers} workers): "
           f"{figures['scheduler_s_per_task'] * 1000:.2f} ms")
     print(f"peak RSS per worker process: {', '.join(f'{m:.0f} MiB' for m in figures['worker_peak_rss_mib'])}")
     figures["load_after"] = os.getloadavg()[0]
-    print(f"load average after: {figures['load_after']:.1f} (on {figures['cores']} cores; the ratios mean "
-          "something only on an otherwise idle machine)")
+    busy = max(figures["load_before"], figures["load_after"]) > 0.5 * figures["cores"]
+    print(f"load average after: {figures['load_after']:.1f} (on {figures['cores']} cores"
+          + ("; the machine was busy: the wall-time ratios and goals above measure the other jobs too, the CPU "
+             "split does not)" if busy else "; the wall-time ratios mean something only on an otherwise idle machine)"))
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2) + "\n")
     return 0 if ok else 1
