@@ -17,9 +17,10 @@ handle: it runs the task again elsewhere, up to its ``allowed-failures``
 The embedded cluster runs with :data:`EMBEDDED_ENGINE_CONFIG`: Dask's own
 monitors (the workers' stack sampler, the 20 ms event-loop tick of every
 server, the system and memory monitors) turned down to what a cluster without
-a dashboard needs. On a 2-core laptop they took about 12 % of a core beside
-two busy workers, CPU the tasks need (docs/fleet.md, "What bounds the
-scaling"). A key the user set in their Dask configuration is left as they set it.
+a dashboard needs. With Dask's defaults a 2-worker cluster spent 11-12 % of a
+core on them, which on a 2-core laptop the tasks lack (docs/fleet.md, "What
+bounds the scaling on 2 cores"). A key the user set in their Dask
+configuration is left as they set it.
 
 ``distributed`` is imported only here and only when a fleet command runs, so
 the single-log replay and the single bench run never load it.
@@ -38,8 +39,8 @@ from typing import Any
 
 from dbw_bridge.errors import FleetError, MissingExtra
 
-__all__ = ["EMBEDDED_ENGINE_CONFIG", "LOCALHOST", "TaskOutcome", "TaskRun", "available_cores", "dask_runner", "open_client",
-           "embedded_engine_config", "require_distributed", "run_sequential", "run_tasks",
+__all__ = ["EMBEDDED_ENGINE_CONFIG", "LOCALHOST", "TaskOutcome", "TaskRun", "available_cores", "dask_runner",
+           "embedded_engine_config", "open_client", "require_distributed", "run_sequential", "run_tasks",
            "sequential_runner"]
 
 log = logging.getLogger(__name__)
