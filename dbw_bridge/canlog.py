@@ -55,14 +55,19 @@ from dataclasses import dataclass
 from operator import attrgetter
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, NamedTuple, Protocol
+from typing import IO, TYPE_CHECKING, Any, NamedTuple, Protocol
 
-import can
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from .errors import DbwError, FileError, LogFormatError
 from .fileio import describe, open_input, output_error
+
+if TYPE_CHECKING:
+    import can
+
+# python-can is imported where a can.Message is made or another format is read, not at import:
+# it costs about 0.1 s of start-up that a candump replay (``replay --decode-only``) does not need.
 
 __all__ = [
     "CANDUMP_SUFFIXES",
@@ -218,6 +223,8 @@ class Frame(NamedTuple):
 
     def to_message(self) -> can.Message:
         """This frame as a :class:`can.Message` (for a bus or python-can's writers)."""
+        import can
+
         return can.Message(
             timestamp=self.timestamp,
             arbitration_id=self.arbitration_id,
@@ -1282,8 +1289,12 @@ class MessageFormatter:
         return f"({digits[:-6]}.{digits[-6:]}) {channel} {self.token(msg)}\n"
 
 
-class CandumpWriter(can.Listener):
-    """Writes candump ``-L`` lines; a python-can Listener and a context manager.
+class CandumpWriter:
+    """Writes candump ``-L`` lines; a python-can listener and a context manager.
+
+    ``can.Notifier`` takes it as it takes a ``can.Listener`` (``__call__``, ``on_message_received``,
+    ``stop``; no ``on_error``, so a bus error is raised, as ``can.Listener``'s default does); it does
+    not subclass it, so that importing this module does not import python-can.
 
     Given a path it writes to a temporary file next to it and renames it over
     the target on :meth:`close`, so the target is either the old file or the
@@ -1339,6 +1350,10 @@ class CandumpWriter(can.Listener):
     def on_message_received(self, msg: can.Message) -> None:
         """python-can Listener hook: write ``msg``."""
         self.write(Frame.from_message(msg))
+
+    def __call__(self, msg: can.Message) -> None:
+        """What ``can.Notifier`` calls: same as :meth:`on_message_received`."""
+        self.on_message_received(msg)
 
     def stop(self) -> None:
         """python-can Listener hook: same as :meth:`close`."""
@@ -1407,6 +1422,8 @@ class PythonCanLogReader:
                 raise LogFormatError(str(self.path), None, problem)
             self.bad_lines = 1
             log.warning("%s: %s; reading what is there", self.path, problem)
+        import can
+
         try:
             self._reader = can.LogReader(self.path, **kwargs)
         except OSError as error:
