@@ -48,12 +48,14 @@ __all__ = [
     "DEFAULT_ENCODING",
     "RANGE_TOLERANCE",
     "DbcCodec",
+    "DbcLayouts",
     "Decoder",
     "Encoder",
     "MessageLayout",
     "SignalLayout",
     "UnknownNameError",
     "load_dbc",
+    "load_layouts",
     "read_dbc_text",
 ]
 
@@ -91,11 +93,17 @@ def read_dbc_text(path: str | Path, encoding: str | None = None) -> str:
 
     :raises DbcError: unreadable file, unknown encoding or undecodable byte.
     """
-    name = str(path)
+    return _dbc_text(_dbc_bytes(path), str(path), encoding)
+
+
+def _dbc_bytes(path: str | Path) -> bytes:
     try:
-        data = Path(path).read_bytes()
+        return Path(path).read_bytes()
     except OSError as error:
-        raise DbcError(f"{name}: cannot read DBC: {error.strerror or error}") from error
+        raise DbcError(f"{path}: cannot read DBC: {error.strerror or error}") from error
+
+
+def _dbc_text(data: bytes, name: str, encoding: str | None) -> str:
     if encoding is None:
         text = data.decode(DEFAULT_ENCODING, errors="replace")
         if "\ufffd" in text:
@@ -166,6 +174,86 @@ def _parse(text: str, source: str) -> Any:
     return db
 
 
+class DbcLayouts:
+    """One DBC file's messages as the codec compiles them: per message, in DBC order, its frozen
+    layout, or None when the codec refuses it (:meth:`layout` then raises the refusal).
+
+    What :func:`load_layouts` returns and :meth:`DbcCodec.from_layouts` compiles; the config loads
+    its DBC through it too, so the daemon, replay and decode share one loader and one cache.
+    """
+
+    __slots__ = ("_db", "entries", "from_cache", "source", "text")
+
+    def __init__(self, source: str, text: str, entries: Iterable[tuple[str, int, MessageLayout | None]],
+                 db: Any = None, from_cache: bool = False) -> None:
+        self.source = source
+        self.text = text
+        self.entries: tuple[tuple[str, int, MessageLayout | None], ...] = tuple(entries)
+        self.from_cache = from_cache
+        self._db = db
+
+    @property
+    def names(self) -> list[str]:
+        """Every message name, in DBC order (refused messages included)."""
+        return [name for name, _, _ in self.entries]
+
+    @property
+    def ids(self) -> dict[int, str]:
+        """Frame id (without CAN_EFF_FLAG) -> message name."""
+        return {frame_id: name for name, frame_id, _ in self.entries}
+
+    def database(self) -> Any:
+        """The ``cantools.database.can.Database`` of the text (parsed on first use: refusals only)."""
+        if self._db is None:
+            self._db = _parse(self.text, self.source)
+        return self._db
+
+    def layout(self, index: int) -> MessageLayout:
+        """The layout of entry ``index``; :class:`DbcError` (naming the file's line) if refused."""
+        layout = self.entries[index][2]
+        if layout is None:  # the refusal again, through cantools, with this file's lines
+            layout_from_cantools(self.database().messages[index], _Locator(self.source, self.text))
+            raise DbcError(f"{self.source}: message {self.entries[index][0]}: refused")  # not reached
+        return layout
+
+
+def load_layouts(path: str | Path, *, encoding: str | None = None) -> DbcLayouts:
+    """The one DBC loader: the layouts of every message of ``path`` (see :class:`DbcLayouts`).
+
+    The layouts of a DBC file are cached as plain JSON, keyed by the file's bytes and the options
+    (:mod:`dbw_bridge.codec_cache`): a warm load needs no cantools. See :func:`read_dbc_text` for
+    ``encoding``.
+
+    :raises DbcError: unreadable file, two messages with one frame id, or a parse error (with
+        cantools' line and column).
+    """
+    from dbw_bridge import codec_cache
+
+    source = str(path)
+    data = _dbc_bytes(path)
+    text = _dbc_text(data, source, encoding)
+    folder = codec_cache.cache_dir()
+    key = codec_cache.cache_key(data, encoding) if folder is not None else ""
+    if folder is not None:
+        cached = codec_cache.read_entry(folder, key)
+        if cached is not None:
+            log.debug("%s: layouts from the cache %s", source, folder)
+            return DbcLayouts(source, text, cached, from_cache=True)
+    _check_unique_frame_ids(path, text)
+    db = _parse(text, source)
+    locate = _Locator(source, text)
+    entries: list[tuple[str, int, MessageLayout | None]] = []
+    for message in db.messages:
+        try:
+            layout: MessageLayout | None = layout_from_cantools(message, locate)
+        except DbcError:
+            layout = None  # refused: DbcLayouts.layout says why, with this file's lines
+        entries.append((message.name, message.frame_id, layout))
+    if folder is not None:
+        codec_cache.write_entry(folder, key, entries)
+    return DbcLayouts(source, text, entries, db)
+
+
 _BO = re.compile(r"^\s*BO_\s+\d+\s+(\w+)\s*:")
 _SG = re.compile(r"^\s*SG_\s+(\w+)[\s:]")
 
@@ -210,13 +298,13 @@ class _Locator:
         return f"{self.source}:{line}: " if line else f"{self.source}: "
 
 
-def _select(db: Any, messages: Iterable[str | int] | None) -> list[Any]:
-    everything = list(db.messages)
+def _select(keys: list[tuple[str, int]], messages: Iterable[str | int] | None) -> list[int]:
+    """Indices into ``keys`` (name, frame id) of ``messages`` (all when None), in their order."""
     if messages is None:
-        return everything
-    by_name = {m.name: m for m in everything}
-    by_id = {m.frame_id: m for m in everything}
-    chosen: list[Any] = []
+        return list(range(len(keys)))
+    by_name = {name: i for i, (name, _) in enumerate(keys)}
+    by_id = {frame_id: i for i, (_, frame_id) in enumerate(keys)}
+    chosen: list[int] = []
     for key in messages:
         if isinstance(key, str):
             found = by_name.get(key)
@@ -286,7 +374,7 @@ class DbcCodec:
         *,
         encoding: str | None = None,
     ) -> DbcCodec:
-        """Load a DBC file (:func:`load_dbc`) and compile its messages (all, or those named in ``messages``).
+        """Load a DBC file (:func:`load_layouts`) and compile its messages (all, or those named in ``messages``).
 
         Every compiled message is checked (overlapping signals, signals outside the frame, ...);
         ``messages=`` leaves a refused message out. ``encoding``: see :func:`read_dbc_text`
@@ -296,10 +384,17 @@ class DbcCodec:
             column), unknown message in ``messages``, or an unsupported message
             (with the file's line).
         """
-        text = read_dbc_text(path, encoding)
-        _check_unique_frame_ids(path, text)
-        db = _parse(text, str(path))
-        return cls._compile(db, messages, str(path), _Locator(str(path), text))
+        return cls.from_layouts(load_layouts(path, encoding=encoding), messages)
+
+    @classmethod
+    def from_layouts(cls, layouts: DbcLayouts, messages: Iterable[str | int] | None = None) -> DbcCodec:
+        """Compile messages of a loaded :class:`DbcLayouts` (all, or those named in ``messages``).
+
+        :raises DbcError: unknown message in ``messages``, or an unsupported message (with the
+            file's line).
+        """
+        return cls._compile([(name, frame_id) for name, frame_id, _ in layouts.entries], layouts.layout,
+                            messages, layouts.source, _Locator(layouts.source, layouts.text))
 
     @classmethod
     def from_database(
@@ -315,20 +410,23 @@ class DbcCodec:
 
         :raises DbcError: unknown message in ``messages`` or an unsupported message.
         """
-        return cls._compile(db, messages, source, _Locator(source))
+        locate = _Locator(source)
+        found = list(db.messages)
+        return cls._compile([(m.name, m.frame_id) for m in found],
+                            lambda i: layout_from_cantools(found[i], locate), messages, source, locate)
 
     @classmethod
-    def _compile(cls, db: Any, messages: Iterable[str | int] | None, source: str,
-                 locate: _Locator) -> DbcCodec:
+    def _compile(cls, keys: list[tuple[str, int]], layout_of: Callable[[int], MessageLayout],
+                 messages: Iterable[str | int] | None, source: str, locate: _Locator) -> DbcCodec:
         try:
-            selected = _select(db, messages)
+            selected = _select(keys, messages)
         except DbcError as error:
             raise DbcError(f"{source}: {error}") from None
         used: set[str] = set()
         compiled = []
-        for message in selected:
+        for index in selected:
             try:
-                layout = layout_from_cantools(message, locate)
+                layout = layout_of(index)
             except DbcError as error:
                 hint = "" if messages is not None else "; pass messages= to load the others"
                 raise DbcError(f"{error}{hint}") from None

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dbw_bridge.codec import DbcCodec, MessageLayout, load_dbc
+from dbw_bridge.codec import DbcCodec, MessageLayout, load_layouts
 from dbw_bridge.control.calibration import CalibrationTable
 from dbw_bridge.control.longitudinal import LonControllerConf
 from dbw_bridge.data import find_config
@@ -280,20 +280,17 @@ class _Catalog:
     """
 
     def __init__(self, path: Path) -> None:
-        self.db = load_dbc(path)  # DbcError naming the file (and line, byte)
+        self.dbc = load_layouts(path)  # DbcError naming the file (and line, byte)
         self.path = path
-        self.names = [m.name for m in self.db.messages]
-        self.ids = {m.frame_id: m.name for m in self.db.messages}
-        self._compiled: dict[str, MessageLayout] = {}
+        self.names = self.dbc.names
+        self.ids = self.dbc.ids
+        self._index = {name: i for i, name in enumerate(self.names)}
 
     def message(self, name: str) -> MessageLayout:
-        if name not in self._compiled:
-            codec = DbcCodec.from_database(self.db, [name], source=str(self.path))
-            self._compiled[name] = codec.message(name)
-        return self._compiled[name]
+        return self.dbc.layout(self._index[name])  # DbcError (with the file's line) for a refused one
 
     def codec(self, names: list[str]) -> DbcCodec:
-        return DbcCodec.from_database(self.db, names, source=str(self.path))
+        return DbcCodec.from_layouts(self.dbc, names)
 
 
 def load_config(path: str | Path, dbc: str | Path | None = None) -> BridgeConfig:

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -10,6 +14,12 @@ from hypothesis import settings
 from paths import CYCLES_DIR, RAV4_DBC, RAV4_LOG, SPEC  # noqa: F401  (re-exported)
 from paths import RAV4_EXCERPT, RAV4_FULL, RealLog
 from paths import REFERENCE_CONFIG, REFERENCE_DBC, REPO, SHARED, SHARED_DATA, RAV4_DIR  # noqa: F401
+
+# The codec's DBC layouts cache (dbw_bridge.codec_cache) of this test run: a fresh folder, never the
+# user's ~/.cache; the processes the tests start inherit it.
+os.environ.pop("DBW_BRIDGE_NO_CACHE", None)
+os.environ["DBW_BRIDGE_CACHE_DIR"] = tempfile.mkdtemp(prefix="dbw-bridge-test-cache.")
+atexit.register(shutil.rmtree, os.environ["DBW_BRIDGE_CACHE_DIR"], ignore_errors=True)
 
 #: Long property runs, by hand (not in tools/test): ``--hypothesis-profile=attack`` (tests/test_bridge_invariants.py)
 settings.register_profile("attack", max_examples=2000, stateful_step_count=80)
