@@ -127,30 +127,34 @@ class DecodeTable:
     (None: not written).
 
     Each distinct value of a column is formatted once per batch, and the lines are put together with
-    whole-array byte copies (:func:`_assemble`): the text is the cost of a decode that is otherwise
-    vectorised (``tools/bench_replay``).
+    one gather over all their bytes (:func:`_gather`): the text is the cost of a decode that is otherwise
+    vectorised (``tools/bench_replay``). A line is a few pieces: its timestamp, ``,channel,MESSAGE,STATUS``
+    and one piece per column its message fills, each carrying the commas of the empty columns after
+    it (the pieces per line, not the columns of the table, set the cost).
     """
 
     def __init__(self, columns: Sequence[str], place: Callable[[RxMessage, RoleReading], int | None]) -> None:
         self.columns = tuple(columns)
         self.header = decode_header(self.columns)
         self._place = place
-        self._cells: dict[str, tuple[tuple[int, str, Callable[[Any], str]], ...]] = {}
-        self._heads: dict[str, int] = {}  # message -> its first entry in _head_table
-        self._head_table: list[str] = []  # "MESSAGE,STATUS" per message and status code
+        self._plans: dict[str, _Plan] = {}
 
-    def _plan(self, rx: RxMessage) -> tuple[int, tuple[tuple[int, str, Callable[[Any], str]], ...]]:
-        cells = self._cells.get(rx.name)
-        if cells is None:
-            found = []
+    def _plan(self, rx: RxMessage) -> _Plan:
+        plan = self._plans.get(rx.name)
+        if plan is None:
+            found: dict[int, tuple[str, Callable[[Any], str]]] = {}
             for reading in rx.readings:
                 at = self._place(rx, reading)
                 if at is not None:
-                    found.append((at, reading.role, _FORMATS[reading.kind]))
-            cells = self._cells[rx.name] = tuple(sorted(found))
-            self._heads[rx.name] = len(self._head_table)
-            self._head_table.extend(f"{rx.name},{name}" for name in STATUS_NAMES)
-        return self._heads[rx.name], cells
+                    found[at] = (reading.role, _FORMATS[reading.kind])
+            filled = sorted(found)
+            ends = filled[1:] + [len(self.columns)]
+            # after column c: the commas of the empty columns up to the next filled one (or the line's end)
+            cells = tuple((found[c][0], found[c][1], "," * (e - c - 1) + ("\n" if e == len(self.columns) else ""))
+                          for c, e in zip(filled, ends))
+            lead = "," * (filled[0] if filled else len(self.columns)) + ("" if filled else "\n")
+            plan = self._plans[rx.name] = _Plan(tuple(f"{rx.name},{name}{lead}" for name in STATUS_NAMES), cells)
+        return plan
 
     def text(self, batch: FrameBatch, parts: Sequence[MessagePart]) -> str:
         """The lines (each with newline) of the rows of ``parts``, in ``batch`` order."""
@@ -160,30 +164,52 @@ class DecodeTable:
         n = len(index)
         at = np.empty(len(batch), dtype=np.intp)  # batch row -> line
         at[index] = np.arange(n)
-        heads = np.empty(n, dtype=np.intp)
-        columns = [([","], np.zeros(n, dtype=np.intp)) for _ in self.columns]
+        stamp_text, stamp_starts, stamp_lengths = _stamps(batch.timestamps[index])
+        channels = batch.channels[index]
+        names = batch.channel_names
+        counts = np.empty(n, dtype=np.int64)  # pieces per line
+        planned = []
         for part in parts:
-            head, cells = self._plan(part.rx)
+            plan = self._plan(part.rx)
             lines = at[part.rows]
-            status = part.columns.status
-            heads[lines] = head + status
+            heads = [f",{name},{head}" for name in names for head in plan.heads]
+            pieces = [_table_piece(heads, channels[lines].astype(np.intp) * len(plan.heads) + part.columns.status)]
             accepted = part.columns.accepted
-            for column, role, fmt in cells:
+            for role, fmt, tail in plan.cells:
                 values = part.columns.values[role]
                 here = accepted & ~np.ma.getmaskarray(values)
-                if not here.any():
-                    continue
-                table, codes = columns[column]
-                texts, inverse = _distinct(np.ma.getdata(values)[here], fmt)
-                codes[lines[here]] = len(table) + inverse
-                table.extend("," + text for text in texts)
-        names = batch.channel_names
-        pieces = [_stamps(batch.timestamps[index]),
-                  _table_piece([f",{name}," for name in names], batch.channels[index]),
-                  _table_piece(self._head_table, heads)]
-        pieces += [_table_piece(table, codes) for table, codes in columns]
-        pieces.append(_table_piece(["\n"], np.zeros(n, dtype=np.intp)))
-        return _assemble(pieces).decode("utf-8")
+                codes = np.zeros(len(lines), dtype=np.intp)
+                table = ["," + tail]
+                if here.any():
+                    texts, inverse = _distinct(np.ma.getdata(values)[here], fmt)
+                    codes[here] = 1 + inverse
+                    table += ["," + text + tail for text in texts]
+                pieces.append(_table_piece(table, codes))
+            counts[lines] = 1 + len(pieces)
+            planned.append((lines, pieces))
+        first = np.cumsum(counts) - counts  # the line's first piece
+        total = int(first[-1] + counts[-1])
+        starts = np.empty(total, dtype=np.int64)
+        lengths = np.empty(total, dtype=np.int64)
+        starts[first], lengths[first] = stamp_starts, stamp_lengths
+        buffers, base = [stamp_text], len(stamp_text)
+        for lines, pieces in planned:
+            slots = first[lines]
+            for k, (text, piece_starts, piece_lengths) in enumerate(pieces, 1):
+                starts[slots + k] = piece_starts + base
+                lengths[slots + k] = piece_lengths
+                buffers.append(text)
+                base += len(text)
+        return _gather(b"".join(buffers), starts, lengths).decode("utf-8")
+
+
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """One message's line pieces: ``MESSAGE,STATUS`` (+ the commas of empty leading columns) per status
+    code, and per filled column (in column order) its role, format and the text after its value."""
+
+    heads: tuple[str, ...]
+    cells: tuple[tuple[str, Callable[[Any], str], str], ...]
 
 
 def _distinct(values: np.ndarray, fmt: Callable[[Any], str]) -> tuple[list[str], np.ndarray]:
@@ -250,16 +276,13 @@ def _stamps(t: np.ndarray) -> _Piece:
     return buffer, starts, lengths
 
 
-def _assemble(pieces: Sequence[_Piece]) -> bytes:
-    """Line by line, the pieces' texts one after the other, with one gather over all their bytes."""
-    bases = np.cumsum([0] + [len(p[0]) for p in pieces[:-1]])
-    lengths = np.stack([p[2] for p in pieces], axis=1).ravel()  # line-major: piece texts in output order
-    starts = np.stack([p[1] + base for p, base in zip(pieces, bases.tolist())], axis=1).ravel()
+def _gather(buffer: bytes, starts: np.ndarray, lengths: np.ndarray) -> bytes:
+    """The texts ``buffer[starts[i]:starts[i] + lengths[i]]`` one after the other, with one gather."""
     total = int(lengths.sum())
     ends = np.cumsum(lengths)
-    kind = np.int32 if total + sum(len(p[0]) for p in pieces) < 2**31 else np.int64  # half the index memory
+    kind = np.int32 if total + len(buffer) < 2**31 else np.int64  # half the index memory
     source = np.arange(total, dtype=kind) + np.repeat((starts - (ends - lengths)).astype(kind), lengths)
-    return np.frombuffer(b"".join(p[0] for p in pieces), dtype=np.uint8)[source].tobytes()
+    return np.frombuffer(buffer, dtype=np.uint8)[source].tobytes()
 
 
 def role_table(columns: Sequence[str]) -> DecodeTable:

@@ -90,34 +90,47 @@ def whole_processes(log: Path, out: Path, repeat: int, baseline: str | None = No
     and the commands users run (``dbw-bridge replay --decode-only``, ``dbw-bridge decode``, the full
     ``dbw-bridge replay``: decode, E2E, supervisor, controller, outputs). Run as
     an installed package runs (byte code cached: one untimed warm-up of each first). With ``baseline``
-    (a git revision) its ``replay --decode-only`` runs in the same rounds."""
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    (a git revision) its ``replay --decode-only`` runs in the same rounds.
+
+    The DBC layouts cache (dbw_bridge.codec_cache): "warm" runs find the DBC's entry (as every run
+    after the first does), "cold" runs start from an empty cache folder each time (a first run, or
+    ``DBW_BRIDGE_NO_CACHE=1``: cantools parses the DBC; the cold run also writes the entry)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONDONTWRITEBYTECODE", "DBW_BRIDGE_NO_CACHE")}
+    env["DBW_BRIDGE_CACHE_DIR"] = str(out / "cache-warm")
     envs: dict[str, dict[str, str]] = {}
     cwds: dict[str, Path] = {}  # python -m puts the working folder first on sys.path
+    cold: set[str] = set()
+    decode_only = [sys.executable, "-m", "dbw_bridge", "replay", str(log), "--config", str(CONFIG),
+                   "--decode-only", "--no-progress", "--out"]
+    decode = [sys.executable, "-m", "dbw_bridge", "decode", str(log), "--config", str(CONFIG), "--out"]
     commands = {
         "naive": [sys.executable, "-c", NAIVE_SCRIPT, str(log), str(ROOT / "dbc" / "dbw_reference.dbc")],
-        "replay --decode-only": [sys.executable, "-m", "dbw_bridge", "replay", str(log), "--config", str(CONFIG),
-                                 "--decode-only", "--no-progress", "--out", str(out / "replay")],
-        "decode --config": [sys.executable, "-m", "dbw_bridge", "decode", str(log), "--config", str(CONFIG),
-                            "--out", str(out / "decode.csv")],
+        "replay --decode-only (warm)": decode_only + [str(out / "replay")],
+        "replay --decode-only (cold)": decode_only + [str(out / "replay-cold")],
+        "decode --config (warm)": decode + [str(out / "decode.csv")],
+        "decode --config (cold)": decode + [str(out / "decode-cold.csv")],
         "replay (full)": [sys.executable, "-m", "dbw_bridge", "replay", str(log), "--config", str(CONFIG),
                           "--no-progress", "--out", str(out / "full")],
     }
+    cold.update({"replay --decode-only (cold)", "decode --config (cold)"})
     if baseline:
         tree = baseline_tree(baseline, out / "baseline")  # out is a fresh temporary folder
         name = f"[{baseline}] replay --decode-only"
-        commands[name] = [sys.executable, "-m", "dbw_bridge", "replay", str(log), "--config", str(CONFIG),
-                          "--decode-only", "--no-progress", "--out", str(out / "replay-baseline")]
+        commands[name] = decode_only + [str(out / "replay-baseline")]
         envs[name] = {**env, "PYTHONPATH": str(tree)}
         cwds[name] = tree
     times: dict[str, list[float]] = {name: [] for name in commands}
     for name in commands:
         times[name + " cpu"] = []
     for k in range(repeat + 1):
-        for name, argv in commands.items():
+        for n, (name, argv) in enumerate(commands.items()):
+            run_env = envs.get(name, env)
+            if name in cold:  # an empty cache folder of its own
+                run_env = {**run_env, "DBW_BRIDGE_CACHE_DIR": str(out / f"cache-cold-{k}-{n}")}
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             start = time.perf_counter()
-            subprocess.run(argv, check=True, env=envs.get(name, env), cwd=cwds.get(name), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            subprocess.run(argv, check=True, env=run_env, cwd=cwds.get(name), stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
             wall = time.perf_counter() - start
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             if k:  # the first round warms the caches
@@ -277,8 +290,11 @@ def _whole_process_main(args: argparse.Namespace) -> int:
               f"frames/s), {log.stat().st_size / 2**20:,.1f} MiB")
         times = whole_processes(log, tmp, args.repeat, args.baseline)
         if args.baseline:  # the same table, byte for byte
-            same = (tmp / "replay" / "signals.csv").read_bytes() == (tmp / "replay-baseline" / "signals.csv").read_bytes()
+            ours = (tmp / "replay" / "signals.csv").read_bytes()
+            same = ours == (tmp / "replay-baseline" / "signals.csv").read_bytes()
             print(f"signals.csv of ours and [{args.baseline}]: {'identical' if same else 'DIFFERENT'}")
+        same_cold = (tmp / "replay" / "signals.csv").read_bytes() == (tmp / "replay-cold" / "signals.csv").read_bytes()
+        print(f"signals.csv warm and cold: {'identical' if same_cold else 'DIFFERENT'}")
     medians = {name: statistics.median(t) for name, t in times.items()}
     print(f"\n== whole processes, median of {args.repeat} (interleaved; cpu = user + system) ==")
     print(f"  {'':30} {'wall':>8} {'cpu':>8}   {'frames/s wall':>13}   vs the obvious pipeline (wall, cpu)")
