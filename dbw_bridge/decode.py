@@ -31,8 +31,7 @@ from dbw_bridge.inputs import STATUS_NAMES, RoleReading, RxBatch, RxColumns, RxM
 __all__ = ["BatchReceive", "DecodeTable", "MessagePart", "decode_header", "receive_batch", "role_table", "signal_table"]
 
 
-def _number(value: Any) -> str:
-    return "%.9g" % value
+_number: Callable[[Any], str] = "%.9g".__mod__  # a C-level call per value (the most common column kind)
 
 
 def _flag(value: Any) -> str:
@@ -179,12 +178,12 @@ class DecodeTable:
                 values = part.columns.values[role]
                 here = accepted & ~np.ma.getmaskarray(values)
                 codes = np.zeros(len(lines), dtype=np.intp)
-                table = ["," + tail]
+                texts = [""]  # an empty cell
                 if here.any():
-                    texts, inverse = _distinct(np.ma.getdata(values)[here], fmt)
+                    distinct, inverse = _distinct(np.ma.getdata(values)[here], fmt)
                     codes[here] = 1 + inverse
-                    table += ["," + text + tail for text in texts]
-                pieces.append(_table_piece(table, codes))
+                    texts += distinct
+                pieces.append(_table_piece(texts, codes, ",", tail))
             counts[lines] = 1 + len(pieces)
             planned.append((lines, pieces))
         first = np.cumsum(counts) - counts  # the line's first piece
@@ -229,18 +228,24 @@ def _distinct(values: np.ndarray, fmt: Callable[[Any], str]) -> tuple[list[str],
     else:
         unique, inverse = np.unique(values, return_inverse=True)
         distinct = unique.tolist()
-    return [fmt(v) for v in distinct], inverse.reshape(-1)
+    return list(map(fmt, distinct)), inverse.reshape(-1)
 
 
 _Piece = tuple[bytes, np.ndarray, np.ndarray]  # a buffer, and per line the start and length of its text
 
 
-def _table_piece(texts: Sequence[str], codes: np.ndarray) -> _Piece:
-    """Per line the text ``texts[code]``."""
-    encoded = [t.encode("utf-8") for t in texts]
-    lengths = np.fromiter(map(len, encoded), dtype=np.int64, count=len(encoded))
+def _table_piece(texts: Sequence[str], codes: np.ndarray, prefix: str = "", suffix: str = "") -> _Piece:
+    """Per line the text ``prefix + texts[code] + suffix`` (``prefix``, ``suffix``: ASCII)."""
+    joined = prefix + (suffix + prefix).join(texts) + suffix if texts else ""
+    buffer = joined.encode("utf-8")
+    if len(buffer) == len(joined):  # ASCII (numbers, the usual names): a character is a byte
+        lengths = np.fromiter(map(len, texts), dtype=np.int64, count=len(texts)) + (len(prefix) + len(suffix))
+    else:
+        encoded = [(prefix + t + suffix).encode("utf-8") for t in texts]
+        lengths = np.fromiter(map(len, encoded), dtype=np.int64, count=len(encoded))
+        buffer = b"".join(encoded)
     starts = np.cumsum(lengths) - lengths
-    return b"".join(encoded), starts[codes], lengths[codes]
+    return buffer, starts[codes], lengths[codes]
 
 
 _TEN = 10 ** np.arange(15, -1, -1, dtype=np.int64)
