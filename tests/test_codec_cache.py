@@ -71,23 +71,9 @@ def _same_codec(fresh: DbcCodec, cached: DbcCodec, seed: int = 0) -> None:
         payloads = [bytes(rng.getrandbits(8) for _ in range(layout.length)) for _ in range(64)]
         payloads += [bytes(layout.length), b"\xff" * layout.length]
         for data in payloads:
-            try:
-                want = fresh.decode(layout.frame_id, data)
-            except DecodeError as error:
-                with pytest.raises(DecodeError) as got:
-                    cached.decode(layout.frame_id, data)
-                assert str(got.value) == str(error)
-                continue
-            got = cached.decode(layout.frame_id, data)
-            assert list(got) == list(want) and all(same_value(got[k], want[k]) for k in want)
-            try:
-                encoded = fresh.encode(layout.name, want)
-            except EncodeError as error:
-                with pytest.raises(EncodeError) as other_error:
-                    cached.encode(layout.name, want)
-                assert str(other_error.value) == str(error)
-            else:
-                assert cached.encode(layout.name, want) == encoded
+            want = _same_outcome(lambda codec: codec.decode(layout.frame_id, data), fresh, cached, DecodeError)
+            if want is not None:
+                _same_outcome(lambda codec: codec.encode(layout.name, want), fresh, cached, EncodeError)
         rows = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(len(payloads), layout.length) \
             if layout.length else np.zeros((len(payloads), 0), dtype=np.uint8)
         want_batch = fresh.decode_batch(layout.frame_id, rows, unknown_page="mask")
@@ -99,6 +85,23 @@ def _same_codec(fresh: DbcCodec, cached: DbcCodec, seed: int = 0) -> None:
             assert np.array_equal(~np.ma.getmaskarray(got_batch[name]), here)
             got_values, want_values = np.ma.getdata(got_batch[name])[here], np.ma.getdata(column)[here]
             assert all(map(same_value, got_values.tolist(), want_values.tolist()))
+
+
+def _same_outcome(call, fresh: DbcCodec, cached: DbcCodec, error_type: type[Exception]):
+    """``call(codec)`` on both: the same result (bit for bit, types, key order) or the same error; the result."""
+    try:
+        want = call(fresh)
+    except error_type as error:
+        with pytest.raises(error_type) as got_error:
+            call(cached)
+        assert str(got_error.value) == str(error)
+        return None
+    got = call(cached)
+    if isinstance(want, dict):
+        assert list(got) == list(want) and all(same_value(got[k], want[k]) for k in want)
+    else:
+        assert got == want
+    return want
 
 
 @pytest.mark.parametrize("path", PROJECT_DBCS, ids=lambda p: p.name)

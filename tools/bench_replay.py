@@ -46,6 +46,7 @@ from dbw_bridge.replay import ReplayOptions, replay  # noqa: E402
 
 CONFIG = ROOT / "configs" / "reference.yaml"
 GOAL_DECODE_RATIO = 4.0
+GOAL_WHOLE_PROCESS_RATIO = 6.0
 GOAL_FULL_RATE = 250_000.0
 
 
@@ -200,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--whole-process", action="store_true",
                         help="only the commands users run (decode goal, full replay): whole processes side by side "
                              "(medians of --repeat), on a "
-                             "log of --minutes (use --minutes 4.1667: 250 s)")
+                             "log of --minutes (use --minutes 4.1667: 250 s); decode-only and decode with the "
+                             "DBC layouts cache warm and cold")
     args = parser.parse_args(argv)
     if args.whole_process:
         return _whole_process_main(args)
@@ -302,6 +304,8 @@ def _whole_process_main(args: argparse.Namespace) -> int:
         wall, cpu = medians[name], medians[name + " cpu"]
         print(f"  {name:30} {wall:7.2f}s {cpu:7.2f}s   {info.frames / wall:>13,.0f}   "
               f"{medians['naive'] / wall:5.2f}x {medians['naive cpu'] / cpu:5.2f}x")
+    print(f"  goal (issue 15): replay --decode-only >= {GOAL_WHOLE_PROCESS_RATIO:g}x the obvious pipeline; warm: the DBC's "
+          "layouts from the cache (every run after the first), cold: an empty cache folder (a first run)")
     if args.json:
         args.json.write_text(json.dumps({"medians_s": medians, "times_s": times, "frames": info.frames}, indent=2)
                              + "\n")
