@@ -32,7 +32,7 @@ from types import MappingProxyType
 from typing import Any
 
 from dbw_bridge import __version__
-from dbw_bridge.codec_layout import MessageLayout, PageNode, SignalLayout, check_layout
+from dbw_bridge.codec_layout import MessageLayout, PageNode, SignalLayout, _page_tree, check_layout
 
 __all__ = ["FORMAT", "MAX_ENTRIES", "CacheEntry", "cache_dir", "cache_key", "read_entry", "write_entry"]
 
@@ -224,6 +224,13 @@ def layout_from_data(data: Any) -> MessageLayout:
             tree=None if tree_data is None else _node(tree_data, by_name),
             ignored_signals=MappingProxyType(dict(_pairs(_list(data, "ignored_signals"), _is_str, _is_str))),  # type: ignore[arg-type]
         )
+        # the page tree is the one the signals give (as codec_layout builds it): a file whose tree and
+        # signals disagree is not one we wrote
+        mux_choices = {s.name: list(s.choices or ()) for s in signals if s.is_multiplexer}
+        if layout.tree is None or layout.tree != _page_tree(list(signals), mux_choices):
+            raise _Bad("the page tree is not the signals'")
+        if any(s.multiplexer is not None and s.multiplexer not in by_name for s in signals):
+            raise _Bad("a multiplexer that is not a signal")
         check_layout(layout)
     except Exception as error:  # _Bad, or a check of the layout itself: not a layout we wrote
         raise ValueError(f"not a cached layout: {error}") from None

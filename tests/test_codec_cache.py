@@ -192,6 +192,11 @@ CORRUPTIONS = {
     "a page of an unknown signal": lambda e: _rewrite_body(
         e, lambda d: d["messages"][0]["layout"]["tree"]["signals"].append("NOT_THERE")),
     "a list for the document": lambda e: _rewrite_body(e, lambda d: d.clear()),
+    "a tree the signals do not give": lambda e: _rewrite_body(
+        e, lambda d: d["messages"][0]["layout"]["tree"]["signals"].pop()),
+    "a page of a signal that is no multiplexer": lambda e: _rewrite_body(
+        e, lambda d: d["messages"][0]["layout"]["tree"]["pages"].append(["VEH_SPEED", [[1, {"signals": [],
+                                                                                             "pages": []}]]])),
 }
 
 
