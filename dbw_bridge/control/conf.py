@@ -74,6 +74,19 @@ class LonControllerConf:
         1.5, "[m/s]",
         "clamp of speed offset + speed error fed to the speed PID", minimum=0.0)
 
+    # delay compensation (opt-in)
+    feedforward_lead_time: float = param(
+        0.0, "[s]",
+        "the feed-forward (the target acceleration) leads by this time: plus this time its rate of change, "
+        "low-passed over feedforward_lead_filter_time, for actuators that lag more than the planner's own lead "
+        "covers (launches included); it never makes a target acceleration <= 0 ask for more than 0. "
+        "0: off (Apollo)", minimum=0.0, maximum=2.0)
+    feedforward_lead_filter_time: float = param(
+        0.1, "[s]",
+        "time constant of the first-order low-pass on the target acceleration's rate of change for "
+        "feedforward_lead_time (the rate of a stepped or quantised target is spikes without it)",
+        minimum=1e-3, maximum=2.0)
+
     # slope compensation
     enable_slope_offset: bool = param(
         True, "[-]",

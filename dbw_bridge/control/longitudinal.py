@@ -15,7 +15,10 @@ in :class:`~dbw_bridge.control.conf.LonControllerConf`:
 - a standstill brake hold without creeping, a smooth brake release on launch,
   and a hill start that begins from the hill-holding command (no rollback);
 - a station reference kept within ``station_reference_leash`` of the car, as a
-  planner's replan would, so a lag is not paid back with an overshoot later.
+  planner's replan would, so a lag is not paid back with an overshoot later;
+- opt-in delay compensation (``feedforward_lead_time``, off by default): the
+  feed-forward leads by that time, extrapolated by its own low-passed rate of
+  change, from past targets only.
 
 The core is pure: no clock, no I/O. Time advances only through ``dt``.
 Modes are decided by the pure functions :func:`lon_mode_transition`,
@@ -192,6 +195,8 @@ class LonController:
         self._launch_done = False
         self._time = 0.0
         self._seed_accel = None
+        self._lead_previous: float | None = None
+        self._lead_rate = 0.0
 
     def engage(self, measured_accel_mps2: float | None = None) -> None:
         """Reset, and start the next command from ``measured_accel_mps2`` (else from the
@@ -245,6 +250,8 @@ class LonController:
         (station_reference, station, station_error, preview_station_error, speed_error, preview_speed,
          preview_speed_error, preview_accel) = self._errors_and_preview(state, target_speed, target_accel,
                                                                         profile_preview, dt, direction_sign)
+        if conf.feedforward_lead_time:
+            preview_accel = self._lead(preview_accel, dt)
         schedule = self._schedule_gains(reverse, speed)
         saturation = self._saturation if conf.enable_pedal_saturation_hold else 0
         station_input, speed_offset = self._station_loop(station_error, preview_station_error, saturation, dt)
@@ -401,6 +408,27 @@ class LonController:
                 self._mode = _STANDSTILL
             else:
                 self._mode = _LAUNCH
+
+    def _lead(self, feedforward: float, dt: float) -> float:
+        """Delay compensation: ``feedforward`` plus ``feedforward_lead_time`` times its rate of change, the rate
+        low-passed over ``feedforward_lead_filter_time`` (first step after engagement: no rate yet, no lead).
+
+        The lead is what a planner sending its acceleration that much earlier would have sent, as far as the
+        past targets tell; at a launch (the target's acceleration stepping up from 0) it is the extra speed the
+        actuators' delay cost. It never turns a feed-forward <= 0 (coasting, braking, the end of a stop) into
+        one above 0: the controller does not ask for throttle the target does not.
+        """
+        conf = self.conf
+        previous = self._lead_previous
+        self._lead_previous = feedforward
+        if previous is None:
+            return feedforward
+        self._lead_rate += dt / (conf.feedforward_lead_filter_time + dt) * ((feedforward - previous) / dt
+                                                                            - self._lead_rate)
+        led = feedforward + conf.feedforward_lead_time * self._lead_rate
+        if feedforward <= 0.0 < led:
+            return 0.0
+        return led
 
     def _schedule_gains(self, reverse: bool, speed: float) -> str:
         """Gain scheduling: the PID gains of reverse, low or high speed (set when the schedule changes)."""

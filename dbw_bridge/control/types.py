@@ -94,7 +94,8 @@ class LonDebug:
     """Every intermediate quantity of one ``compute`` call, for logs and plots.
 
     Units: [m] for stations and distances, [m/s] for speeds, [m/s^2] for
-    accelerations, [%] for pedals, [rad] for pitch.
+    accelerations, [%] for pedals, [rad] for pitch. ``preview_acceleration_reference`` is the
+    feed-forward as used, with the lead of ``feedforward_lead_time`` when that is on.
     """
 
     station_reference: float = 0.0

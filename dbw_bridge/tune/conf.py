@@ -4,7 +4,9 @@ The searched keys are :class:`~dbw_bridge.control.conf.LonControllerConf` keys,
 dotted as in the config (``high_speed_pid_conf.kp`` is ``control:
 {high_speed_pid_conf: {kp: ...}}``). :data:`SEARCHABLE` lists the keys the
 search may move, each with the range it stays in: a number moves by a factor
-(up and down), a switch is flipped.
+(up and down), a switch is flipped, and a key that 0 turns off (the delay
+compensation's ``feedforward_lead_time``) is turned on at its ``start`` and
+off again below its range.
 """
 
 from __future__ import annotations
@@ -21,11 +23,16 @@ from dbw_bridge.params import check_ranges, did_you_mean, from_mapping, markdown
 
 @dataclass(frozen=True, slots=True)
 class KeyRange:
-    """A searchable controller key: numbers move by factors within ``[low, high]``; switches flip."""
+    """A searchable controller key: numbers move by factors within ``[low, high]``; switches flip.
+
+    ``start`` (not 0): 0 is the key's "off"; from 0 the search tries ``start``, and a step down below
+    ``low`` tries 0 again.
+    """
 
     low: float = 0.0
     high: float = 0.0
     switch: bool = False
+    start: float = 0.0
 
 
 #: Every key the search may move, with its range (in the key's own unit, see docs/control.md).
@@ -46,6 +53,8 @@ SEARCHABLE: dict[str, KeyRange] = {
     "standstill_release_rate": KeyRange(50.0, 1000.0),
     "max_jerk": KeyRange(0.5, 20.0),
     "min_jerk": KeyRange(-20.0, -0.5),
+    "feedforward_lead_time": KeyRange(0.05, 1.5, start=0.25),
+    "feedforward_lead_filter_time": KeyRange(0.02, 1.0),
 }
 
 #: The keys searched by default: the speed PID's gains for each speed range (both gains of both
@@ -126,6 +135,8 @@ def searchable_table_markdown() -> str:
     lines = ["| key | range | default search |", "|---|---|---|"]
     for key, r in SEARCHABLE.items():
         span = "true / false" if r.switch else f"{r.low:g} to {r.high:g}"
+        if r.start:
+            span = f"0 (off), or {span}; turned on at {r.start:g}"
         lines.append(f"| `{key}` | {span} | {'yes' if key in DEFAULT_KEYS else ''} |")
     return "\n".join(lines) + "\n"
 

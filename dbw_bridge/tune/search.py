@@ -61,13 +61,19 @@ def _round(value: float) -> float:
 
 
 def neighbours(key: str, value: Any, step: float) -> list[Any]:
-    """The values one step from ``value`` for ``key``: up and down by ``step`` (within its range), or flipped."""
+    """The values one step from ``value`` for ``key``: up and down by ``step`` (within its range), or flipped; for a
+    key that 0 turns off (:attr:`KeyRange.start`), its start from 0 and 0 from below its range."""
     r = SEARCHABLE[key]
     if r.switch:
         return [not value]
+    if r.start and value == 0:
+        return [r.start]
     out = []
     for candidate in (value * step, value / step):
-        candidate = _round(min(max(candidate, r.low), r.high))
+        if r.start and candidate < r.low:
+            candidate = 0.0  # below the range of a key that 0 turns off: off
+        else:
+            candidate = _round(min(max(candidate, r.low), r.high))
         if candidate != value and candidate not in out:
             out.append(candidate)
     return out

@@ -24,12 +24,25 @@ def test_neighbours_step_by_the_factor_within_the_range_and_flip_switches():
     assert neighbours("enable_speed_station_preview", False, 2.0) == [True]
 
 
+def test_neighbours_of_a_key_that_0_turns_off():
+    """The delay compensation's lead: off (0) is turned on at its start; below its range it is off again."""
+    assert neighbours("feedforward_lead_time", 0.0, 1.6) == [0.25]
+    assert neighbours("feedforward_lead_time", 0.25, 1.6) == [0.4, 0.1562]
+    assert neighbours("feedforward_lead_time", 0.06, 1.6) == [0.096, 0.0]
+    assert neighbours("feedforward_lead_time", 1.2, 1.6) == [1.5, 0.75]  # clamped at the range's top
+
+
 def test_every_searchable_key_is_a_controller_key_its_default_within_range():
     conf = LonControllerConf()
     for key, r in SEARCHABLE.items():
         value = get_key(conf, key)
         if r.switch:
             assert isinstance(value, bool), key
+        elif r.start:  # 0 (off) or within its range, and its start within the controller's range too
+            assert value == 0 or r.low <= value <= r.high, key
+            assert r.low <= r.start <= r.high, key
+            for v in (r.start, r.low, r.high):
+                with_values(conf, {key: v})  # values the controller takes
         else:
             assert r.low <= value <= r.high, key
 
