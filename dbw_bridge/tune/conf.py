@@ -60,12 +60,13 @@ SEARCHABLE: dict[str, KeyRange] = {
 #: The keys searched by default: the speed PID's gains for each speed range (both gains of both
 #: ranges: the launches of a car with slow actuators live in the low range), the station gain, the
 #: jerk limit, the launch's brake release, the pedal band and the pedal dwell time (the handover
-#: between the pedals, which a slow actuator makes longer still): 9 keys, 18 candidates a round.
+#: between the pedals, which a slow actuator makes longer still), and the delay compensation's lead
+#: (``feedforward_lead_time``: off at the start, tried at 0.25 s): 10 keys, 20 candidates a round.
 #: (The preview, ``enable_speed_station_preview``, is searchable but off the default list: on the
 #: bench it tripled the UDDS error of every car tried, docs/calibration.md.)
 DEFAULT_KEYS = ("high_speed_pid_conf.kp", "high_speed_pid_conf.ki", "low_speed_pid_conf.kp",
                 "low_speed_pid_conf.ki", "station_pid_conf.kp", "max_jerk", "standstill_release_rate",
-                "pedal_switch_band", "pedal_min_dwell_time")
+                "pedal_switch_band", "pedal_min_dwell_time", "feedforward_lead_time")
 
 
 @dataclass(frozen=True, slots=True)
