@@ -72,15 +72,18 @@ def true_runs(variant: Path, twin_path: Path, tuned_config: Path, run) -> dict: 
     return out
 
 
-#: The delay study's arms: (label, planner class or None, planner parameters as a function of the delay D).
+#: The delay study's arms: (label, planner class or None, planner parameters as a function of the delay D,
+#: controller keys replaced in the tuned config as a function of D).
 DELAY_ARMS = (
-    ("bench planner: acceleration 0.25 s ahead", None, lambda d: {}),
-    ("  + causal lead by D - 0.25 s", "dbw_bridge.tune.delay:CausalLeadPlanner",
-     lambda d: {"extra_lead_s": round(max(0.0, d - 0.25), 4)}),
-    ("  ideal: acceleration D ahead", None, lambda d: {"accel_lead_s": round(d, 4)}),
-    ("planner sending the acceleration now", None, lambda d: {"accel_lead_s": 0.0}),
-    ("  + causal lead by D", "dbw_bridge.tune.delay:CausalLeadPlanner",
-     lambda d: {"accel_lead_s": 0.0, "extra_lead_s": round(d, 4)}),
+    ("tuned config as it is", None, lambda d: {}, lambda d: {}),
+    ("  controller lead off (feedforward_lead_time 0)", None, lambda d: {}, lambda d: {"feedforward_lead_time": 0.0}),
+    ("  controller lead D - 0.25 s", None, lambda d: {},
+     lambda d: {"feedforward_lead_time": round(max(0.0, d - 0.25), 4)}),
+    ("  controller lead D", None, lambda d: {}, lambda d: {"feedforward_lead_time": round(d, 4)}),
+    ("  controller lead off, the planner adds a causal lead by D - 0.25 s", "dbw_bridge.tune.delay:CausalLeadPlanner",
+     lambda d: {"extra_lead_s": round(max(0.0, d - 0.25), 4)}, lambda d: {"feedforward_lead_time": 0.0}),
+    ("  controller lead off, ideal: the planner sends the acceleration D ahead", None,
+     lambda d: {"accel_lead_s": round(d, 4)}, lambda d: {"feedforward_lead_time": 0.0}),
 )
 
 
@@ -97,11 +100,12 @@ def delay_study(variant: Path, twin_path: Path, tuned_config: Path,
     changes = tuple((f.name, getattr(true, f.name)) for f in dataclasses.fields(true))
     scenario = str(find_scenario("urban").resolve())
     tasks, labels = [], []
-    for label, cls, params in DELAY_ARMS:
+    for label, cls, params, control in DELAY_ARMS:
         for cycle in CYCLES:
             path = None if cycle == "urban" else str(find_cycle(cycle).resolve())
             tasks.append(RunTask(scenario, path, None, str(tuned_config.resolve()), str(twin_path.resolve()),
-                                 vehicle=changes, planner=tuple(sorted(params(delay).items())), planner_class=cls))
+                                 vehicle=changes, planner=tuple(sorted(params(delay).items())), planner_class=cls,
+                                 control=tuple(sorted(control(delay).items()))))
             labels.append((label, cycle))
     outcome = run(run_task, tasks, "tune-demo-delay")
     out: dict = {}
