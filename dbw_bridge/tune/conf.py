@@ -86,6 +86,11 @@ class TuneConf:
         "bench scenarios (bundled names or paths) run whole on the twin: a move is taken only when they fail "
         "none of their own checks that the start passes (hills: launches and stops on +-6 % grades, where "
         "standstill_release_rate and the launch act), and the before/after table reports them")
+    check_whole_cycles: bool = param(
+        True, "[-]",
+        "a move is also run on the cost's cycles whole (the before/after table's runs) and taken only when it "
+        "misses no goal there that the start meets: the shortened cycles of the search do not show every pedal "
+        "switch of the whole ones")
     keys: tuple[str, ...] = param(
         DEFAULT_KEYS, "[-]", "controller keys searched, dotted as in the config (one of SEARCHABLE)")
     rounds: int = param(

@@ -14,6 +14,10 @@ by default ``hills``: launches and stops on +-6 % grades, run whole on the
 twin) fail none of their own checks that the start passes: keys such as
 ``standstill_release_rate`` act on hill starts, which the flat cycles never
 show. An improving candidate that fails them is passed over for the next one.
+With :attr:`TuneConf.check_whole_cycles` (the default) the move must also miss
+no goal on the cost's cycles run whole that the start meets: the search's
+shortened cycles do not show every pedal switch of the whole ones. Those
+whole runs are the before/after table's, so they are not run twice.
 
 Nothing depends on the order tasks finish in: candidates are built in key
 order, results are taken in that order and ties go to the first.
@@ -176,7 +180,9 @@ class Evaluator:
         self.checks = list(checks)
         #: the check scenarios' runs of every candidate guarded so far, by its values
         self.checked: dict[tuple[tuple[str, Any], ...], dict[str, dict[str, Any] | None]] = {}
-        #: the check scenarios' failures of the start (a move may not add to them)
+        #: the whole cycles' runs of every candidate guarded so far, by its values (with plot samples)
+        self.whole: dict[tuple[tuple[str, Any], ...], list[dict[str, Any] | None]] = {}
+        #: the check scenarios' failures and the whole cycles' goal misses of the start (a move may not add to them)
         self.allowed_failures: set[str] | None = None
         self.runs = 0
         self.interrupted = False
@@ -214,14 +220,26 @@ class Evaluator:
             self.checked[key] = dict(zip((c.name for c in self.checks), results))
         return self.checked[key]
 
+    def whole_runs(self, values: Values) -> list[dict[str, Any] | None]:
+        """The cost's cycles run whole with ``values`` on the twin, with plot samples (run once, then remembered)."""
+        key = tuple(sorted(values.items()))
+        if key not in self.whole:
+            self.whole[key] = self.execute(self.tasks(values, whole=True, plot=True), "tune-whole-cycles")
+        return self.whole[key]
+
     def guard(self, values: Values) -> list[str]:
-        """The checks of the check scenarios ``values`` fails that the start passes (empty: the move may be taken).
+        """The checks of the check scenarios ``values`` fails that the start passes, and with
+        :attr:`TuneConf.check_whole_cycles` the goals it misses on the whole cycles that the start meets (empty:
+        the move may be taken).
 
         The first call is the start's: it sets what the later ones are compared with.
         """
-        if not self.checks:
+        if not self.checks and not self.conf.check_whole_cycles:
             return []
-        failures = check_failures(self.check_runs(values))
+        failures = check_failures(self.check_runs(values)) if self.checks else set()
+        if self.conf.check_whole_cycles:
+            for c, m in zip(self.cycles, self.whole_runs(values)):
+                failures.update(f"{c.name} whole: {miss}" for miss in goal_misses(m, self.conf))
         if self.allowed_failures is None:
             self.allowed_failures = failures
         return sorted(failures - self.allowed_failures)
@@ -415,20 +433,32 @@ def tune(vehicle_file: str | Path, config_path: str | Path, conf: TuneConf, run:
     best, start_cost, best_cost, rounds = search(start, evaluator, conf, say)
 
     twins = perturbed_twins(twin.params, twin.uncertainty, conf.perturbation_sigmas)
-    final: list[RunTask] = evaluator.tasks(start, whole=True, plot=True) + evaluator.tasks(best, whole=True, plot=True)
+    # before and after on the whole cycles: already run by the guard when it checks them, else run here
+    final: list[RunTask] = []
+    for values in (start, best):
+        if tuple(sorted(values.items())) not in evaluator.whole and (values is start or best != start):
+            final += evaluator.tasks(values, whole=True, plot=True)
+    whole = len(final)
     for _, changes in twins:
         final += evaluator.tasks(best, whole=True, vehicle=changes) + evaluator.check_tasks(best, vehicle=changes)
     say(f"checking: before and after on the whole cycles, and on {len(twins)} perturbed twins ({len(final)} runs)")
     results = evaluator.execute(final, "tune-check")
     n, k = len(cycles), len(checks)
+    at = 0
+    for values in (start, best):
+        key = tuple(sorted(values.items()))
+        if key not in evaluator.whole:
+            evaluator.whole[key] = results[at:at + n]
+            at += n
     names = [c.name for c in cycles]
     check_names = [c.name for c in checks]
-    before = dict(zip(names, results[:n]))
-    after = dict(zip(names, results[n:2 * n]))
+    before = dict(zip(names, evaluator.whole_runs(start)))
+    after = dict(zip(names, evaluator.whole_runs(best)))
+    results = results[whole:]
     checks_before, checks_after = (evaluator.check_runs(start), evaluator.check_runs(best)) if checks else ({}, {})
     robustness = []
     for j, (name, changes) in enumerate(twins):
-        at = 2 * n + j * (n + k)
+        at = j * (n + k)
         runs = dict(zip(names, results[at:at + n]))
         check_runs = dict(zip(check_names, results[at + n:at + n + k]))
         robustness.append({"name": name, "changes": dict(changes), "runs": runs,

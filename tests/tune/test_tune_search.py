@@ -163,3 +163,48 @@ def test_perturbed_twins_move_each_key_the_way_that_makes_the_car_harder_or_easi
     assert perturbed_twins(p, {}, 2.0) == []
     assert dict(perturbed_twins(VehicleParams(brake_deadzone_pct=0.0), {"brake_deadzone_pct": 0.1}, 2.0)
                 [1][1]) == {"brake_deadzone_pct": 0.0}  # never below 0
+
+
+class _Outcome:
+    def __init__(self, value):
+        self.value, self.error = value, None
+
+
+class _TaskRun:
+    def __init__(self, values):
+        self.outcomes, self.interrupted = [_Outcome(v) for v in values], False
+
+
+def test_a_move_that_misses_a_goal_on_a_whole_cycle_the_start_meets_is_refused_and_its_runs_reused():
+    """The shortened cycles can hide pedal switches of the whole ones: the guard runs the cycles whole (the
+    before/after table's runs, remembered) and refuses a move that adds a missed goal there; a goal the start
+    already misses (here the RMSE) may stay missed."""
+    from dbw_bridge.tune.search import Cycle, Evaluator
+    from dbw_bridge.tune.runs import RunTask
+
+    calls = []
+
+    def run(fn, tasks, name, progress=None):
+        calls.append((name, len(tasks)))
+        out = []
+        for t in tasks:
+            band = dict(t.control)["pedal_switch_band"]
+            out.append({"error": None, "speed_rmse_kmh": 0.3, "band_violation_s": 0.0, "overlap_cycles": 0,
+                        "pedal_switches_per_min": 0.6 / band if t.duration is None else 4.0})
+        return _TaskRun(out)
+
+    conf = TuneConf(keys=("pedal_switch_band",))
+    ev = Evaluator(run, RunTask("s", None, None, "c", "v"), LonControllerConf(), [Cycle("udds", "u.csv", 1370.0)],
+                   conf, 0.0)
+    assert ev.guard({"pedal_switch_band": 0.15}) == []  # the start: 4 switches/min whole, RMSE missed
+    assert ev.guard({"pedal_switch_band": 0.12}) == []  # 5/min
+    assert ev.guard({"pedal_switch_band": 0.08}) == ["udds whole: pedal switches"]  # 7.5/min
+    assert ev.guard({"pedal_switch_band": 0.15}) == []
+    assert calls == [("tune-whole-cycles", 1)] * 3  # each candidate's whole cycles once
+    assert ev.whole_runs({"pedal_switch_band": 0.12})[0]["pedal_switches_per_min"] == pytest.approx(5.0)
+    assert len(calls) == 3
+    off = Evaluator(run, RunTask("s", None, None, "c", "v"), LonControllerConf(),
+                    [Cycle("udds", "u.csv", 1370.0)], TuneConf(keys=("pedal_switch_band",), check_whole_cycles=False),
+                    0.0)
+    assert off.guard({"pedal_switch_band": 0.15}) == [] and off.guard({"pedal_switch_band": 0.08}) == []
+    assert len(calls) == 3  # nothing run without check scenarios and whole-cycle checks
