@@ -306,7 +306,7 @@ def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambd
     start_cost = best_cost = evaluator.cost(best)
     evaluator.guard(best)  # the start's: what every move is compared with
     allowed = sorted(getattr(evaluator, "allowed_failures", None) or ())
-    say(f"start: {best_cost.describe()}" + (f"; the check scenarios already fail {', '.join(allowed)}" if allowed
+    say(f"start: {best_cost.describe()}" + (f"; it already fails {', '.join(allowed)} (a move may too)" if allowed
                                            else ""))
     step = conf.step_factor
     rounds: list[Round] = []
