@@ -4,7 +4,9 @@ The searched keys are :class:`~dbw_bridge.control.conf.LonControllerConf` keys,
 dotted as in the config (``high_speed_pid_conf.kp`` is ``control:
 {high_speed_pid_conf: {kp: ...}}``). :data:`SEARCHABLE` lists the keys the
 search may move, each with the range it stays in: a number moves by a factor
-(up and down), a switch is flipped.
+(up and down), a switch is flipped, and a key that 0 turns off (the delay
+compensation's ``feedforward_lead_time``) is turned on at its ``start`` and
+off again below its range.
 """
 
 from __future__ import annotations
@@ -21,11 +23,16 @@ from dbw_bridge.params import check_ranges, did_you_mean, from_mapping, markdown
 
 @dataclass(frozen=True, slots=True)
 class KeyRange:
-    """A searchable controller key: numbers move by factors within ``[low, high]``; switches flip."""
+    """A searchable controller key: numbers move by factors within ``[low, high]``; switches flip.
+
+    ``start`` (not 0): 0 is the key's "off"; from 0 the search tries ``start``, and a step down below
+    ``low`` tries 0 again.
+    """
 
     low: float = 0.0
     high: float = 0.0
     switch: bool = False
+    start: float = 0.0
 
 
 #: Every key the search may move, with its range (in the key's own unit, see docs/control.md).
@@ -46,17 +53,20 @@ SEARCHABLE: dict[str, KeyRange] = {
     "standstill_release_rate": KeyRange(50.0, 1000.0),
     "max_jerk": KeyRange(0.5, 20.0),
     "min_jerk": KeyRange(-20.0, -0.5),
+    "feedforward_lead_time": KeyRange(0.05, 1.5, start=0.25),
+    "feedforward_lead_filter_time": KeyRange(0.02, 1.0),
 }
 
 #: The keys searched by default: the speed PID's gains for each speed range (both gains of both
 #: ranges: the launches of a car with slow actuators live in the low range), the station gain, the
 #: jerk limit, the launch's brake release, the pedal band and the pedal dwell time (the handover
-#: between the pedals, which a slow actuator makes longer still): 9 keys, 18 candidates a round.
+#: between the pedals, which a slow actuator makes longer still), and the delay compensation's lead
+#: (``feedforward_lead_time``: off at the start, tried at 0.25 s): 10 keys, 20 candidates a round.
 #: (The preview, ``enable_speed_station_preview``, is searchable but off the default list: on the
 #: bench it tripled the UDDS error of every car tried, docs/calibration.md.)
 DEFAULT_KEYS = ("high_speed_pid_conf.kp", "high_speed_pid_conf.ki", "low_speed_pid_conf.kp",
                 "low_speed_pid_conf.ki", "station_pid_conf.kp", "max_jerk", "standstill_release_rate",
-                "pedal_switch_band", "pedal_min_dwell_time")
+                "pedal_switch_band", "pedal_min_dwell_time", "feedforward_lead_time")
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,6 +86,11 @@ class TuneConf:
         "bench scenarios (bundled names or paths) run whole on the twin: a move is taken only when they fail "
         "none of their own checks that the start passes (hills: launches and stops on +-6 % grades, where "
         "standstill_release_rate and the launch act), and the before/after table reports them")
+    check_whole_cycles: bool = param(
+        True, "[-]",
+        "a move is also run on the cost's cycles whole (the before/after table's runs) and taken only when it "
+        "misses no goal there that the start meets: the shortened cycles of the search do not show every pedal "
+        "switch of the whole ones")
     keys: tuple[str, ...] = param(
         DEFAULT_KEYS, "[-]", "controller keys searched, dotted as in the config (one of SEARCHABLE)")
     rounds: int = param(
@@ -126,6 +141,8 @@ def searchable_table_markdown() -> str:
     lines = ["| key | range | default search |", "|---|---|---|"]
     for key, r in SEARCHABLE.items():
         span = "true / false" if r.switch else f"{r.low:g} to {r.high:g}"
+        if r.start:
+            span = f"0 (off), or {span}; turned on at {r.start:g}"
         lines.append(f"| `{key}` | {span} | {'yes' if key in DEFAULT_KEYS else ''} |")
     return "\n".join(lines) + "\n"
 
