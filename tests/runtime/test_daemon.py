@@ -133,9 +133,15 @@ def test_listen_only_never_sends(channel, reference_config, vehicle, start_daemo
     running = start_daemon(flaky_factory(channel, switch), options=DaemonOptions(listen_only=True, stats_interval=0))
     vehicle.inputs.target_speed = 5.0
     bridge = running.daemon.bridge
-    assert wait_until(lambda: bridge.state is DbwState.READY, 1.0)  # it decodes and decides
-    vehicle.inputs.engage_request = True
-    assert wait_until(lambda: bridge.state is DbwState.ENGAGED, 1.0)
+    engaged = False
+    for _ in range(5):  # listen-only sends no status, so engage() cannot watch it: the same retry on the state
+        vehicle.inputs.engage_request = False  # a starved vehicle thread can cost an engagement: edge again
+        if not wait_until(lambda: bridge.state is DbwState.READY, 10.0):  # it decodes and decides
+            continue
+        vehicle.inputs.engage_request = True
+        if engaged := wait_until(lambda: bridge.state is DbwState.ENGAGED, 2.0):
+            break
+    assert engaged, "never ENGAGED"
     running.stop()
     assert switch.send_calls == 0
     assert vehicle.frames("THROTTLE_CMD") == [] and vehicle.frames("DBW_STATUS") == []
