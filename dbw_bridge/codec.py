@@ -132,7 +132,8 @@ def _dbc_text(data: bytes, name: str, encoding: str | None) -> str:
 def load_dbc(path: str | Path, *, encoding: str | None = None) -> Any:
     """Parse a DBC file into a ``cantools.database.can.Database`` (load time only).
 
-    The one place the project reads DBC files, with one strictness: cantools parses leniently
+    For callers that want cantools' own objects; the project itself loads DBC files through
+    :func:`load_layouts` (the one loader, with its cache). One strictness: cantools parses leniently
     (a message cantools' strict mode refuses does not refuse the file) and the codec checks every
     message it compiles itself (overlaps, fit, lengths: :mod:`dbw_bridge.codec_layout`), at least
     as strictly as cantools' strict mode and naming the file's line. See :func:`read_dbc_text`
