@@ -264,8 +264,11 @@ class World:
             oracle.last_good[name] = -math.inf
             oracle.unsafe(now, f'future-stamped {name}')  # detected at the next step: no throttle for the hold from there
         if good:
+            # a content fault counts from its arrival: a future-stamped frame's content is never data (its
+            # clock fault above already counts from now), so its stamp is not when anything happened
+            arrived = min(stamp, now)
             if invalid is not None:
-                oracle.unsafe(stamp, f"invalid {invalid}")
+                oracle.unsafe(arrived, f"invalid {invalid}")
             if name == "VEHICLE_SPEED_RPT":
                 glitch = abs(self._reported_speed - self.speed) >= GLITCH and self.speed_offset
                 if glitch and self.t - self.clean_speed_since >= 0.1 and not future:
@@ -275,7 +278,7 @@ class World:
                 elif self.clean_speed_since == math.inf:
                     self.clean_speed_since = self.t
             if name == "IMU_RPT" and abs(self.grade_deg + self.pitch_offset) > self.config.safety.max_pitch:
-                oracle.unsafe(stamp, "pitch beyond max_pitch")
+                oracle.unsafe(arrived, "pitch beyond max_pitch")
             if name == "DRIVER_RPT":
                 d = self.driver
                 safety = self.config.safety

@@ -13,6 +13,7 @@ from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 from invariants import GLITCH, MESSAGES, TX_IDS, World, clean, run_random
+from dbw_bridge.safety import DbwState
 
 DT = st.sampled_from([0.01, 0.01, 0.01, 0.0103, 0.0097, 0.001, 0.0, 0.02, 0.05, 0.3])
 
@@ -169,3 +170,20 @@ def test_a_seeded_random_run_engages_and_keeps_every_invariant():
     assert counts.frames >= 15_000 and counts.checks > 4000
     assert counts.engaged_cycles > 200 and counts.throttle_cycles > 100
     assert counts.faults_injected > 20 and counts.conflicts > 0 and counts.clock_steps > 0
+
+
+def test_future_stamped_content_counts_from_its_arrival() -> None:
+    """hypothesis's counterexample to the oracle (not the bridge): a wrong pitch in an IMU frame stamped 30 s
+    ahead was taken as a fault at 30 s, so an engagement a fault_hold after its arrival looked unsafe.
+
+    The frame is a clock fault from its arrival and its content never data; the hold runs from then."""
+    s = BridgeUnderAttack()
+    s.start()
+    s.pitch_wrong(deg=20.0)
+    s.from_the_future(name="VEHICLE_SPEED_RPT", seconds=0.01)
+    s.non_finite_step(now=float("nan"))
+    s.from_the_future(name="IMU_RPT", seconds=30.0)
+    s.drive(burst=False, dt=0.01, n=1)
+    s.clean_and_engage()  # the oracle's checks run inside: throttle only after the hold from the arrival
+    assert s.world.bridge.state is DbwState.ENGAGED
+    s.teardown()
