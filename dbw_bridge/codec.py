@@ -180,7 +180,8 @@ class DbcLayouts:
     layout, or None when the codec refuses it (:meth:`layout` then raises the refusal).
 
     What :func:`load_layouts` returns and :meth:`DbcCodec.from_layouts` compiles; the config loads
-    its DBC through it too, so the daemon, replay and decode share one loader and one cache.
+    its DBC through it too, so the daemon, replay and decode share one loader (the daemon without
+    the cache: ``use_cache=False``).
     """
 
     __slots__ = ("_db", "entries", "from_cache", "source", "text")
@@ -218,12 +219,14 @@ class DbcLayouts:
         return layout
 
 
-def load_layouts(path: str | Path, *, encoding: str | None = None) -> DbcLayouts:
+def load_layouts(path: str | Path, *, encoding: str | None = None, use_cache: bool = True) -> DbcLayouts:
     """The one DBC loader: the layouts of every message of ``path`` (see :class:`DbcLayouts`).
 
     The layouts of a DBC file are cached as plain JSON, keyed by the file's bytes and the options
     (:mod:`dbw_bridge.codec_cache`): a warm load needs no cantools. See :func:`read_dbc_text` for
-    ``encoding``.
+    ``encoding``. ``use_cache=False`` parses the DBC and neither reads nor writes the cache, as
+    ``DBW_BRIDGE_NO_CACHE=1`` does: what the daemon does, since a cache entry is integrity-checked
+    but not authenticated (whoever can write the cache folder could change what is encoded).
 
     :raises DbcError: unreadable file, two messages with one frame id, or a parse error (with
         cantools' line and column).
@@ -233,7 +236,7 @@ def load_layouts(path: str | Path, *, encoding: str | None = None) -> DbcLayouts
     source = str(path)
     data = _dbc_bytes(path)
     text = _dbc_text(data, source, encoding)
-    folder = codec_cache.cache_dir()
+    folder = codec_cache.cache_dir() if use_cache else None
     key = codec_cache.cache_key(data, encoding) if folder is not None else ""
     if folder is not None:
         cached = codec_cache.read_entry(folder, key)

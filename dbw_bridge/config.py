@@ -279,8 +279,8 @@ class _Catalog:
     signals, say); only the messages a config uses need to compile.
     """
 
-    def __init__(self, path: Path) -> None:
-        self.dbc = load_layouts(path)  # DbcError naming the file (and line, byte)
+    def __init__(self, path: Path, use_cache: bool = True) -> None:
+        self.dbc = load_layouts(path, use_cache=use_cache)  # DbcError naming the file (and line, byte)
         self.path = path
         self.names = self.dbc.names
         self.ids = self.dbc.ids
@@ -293,8 +293,9 @@ class _Catalog:
         return DbcCodec.from_layouts(self.dbc, names)
 
 
-def load_config(path: str | Path, dbc: str | Path | None = None) -> BridgeConfig:
-    """Load and validate the config at ``path``; ``dbc`` overrides its ``dbc:`` key.
+def load_config(path: str | Path, dbc: str | Path | None = None, *, use_cache: bool = True) -> BridgeConfig:
+    """Load and validate the config at ``path``; ``dbc`` overrides its ``dbc:`` key; ``use_cache=False``:
+    the DBC is parsed, never taken from the layouts cache (the daemon; see :func:`codec.load_layouts`).
 
     ``path`` may also name a bundled config (``"reference"``, ``"toyota_rav4"``; see
     :mod:`dbw_bridge.data`).
@@ -303,11 +304,12 @@ def load_config(path: str | Path, dbc: str | Path | None = None) -> BridgeConfig
     """
     path = find_config(path)
     document = read_yaml(path)
-    return config_from_mapping(document, source=str(path), base=path.parent, dbc=dbc)
+    return config_from_mapping(document, source=str(path), base=path.parent, dbc=dbc, use_cache=use_cache)
 
 
 def config_from_mapping(
-    document: Any, source: str = "<config>", base: Path | None = None, dbc: str | Path | None = None
+    document: Any, source: str = "<config>", base: Path | None = None, dbc: str | Path | None = None,
+    *, use_cache: bool = True,
 ) -> BridgeConfig:
     """Resolve an already parsed YAML document (see :func:`load_config`)."""
     loader = _Loader(source, base if base is not None else Path.cwd())
@@ -327,7 +329,7 @@ def config_from_mapping(
     else:
         dbc_path = loader.path(top["dbc"], "dbc")
     try:
-        catalog = _Catalog(dbc_path)
+        catalog = _Catalog(dbc_path, use_cache)
     except DbcError as error:
         raise loader.fail("dbc", str(error)) from error
 

@@ -110,7 +110,9 @@ def _run(args: argparse.Namespace) -> int:
             queue_size=args.queue_size,
             stats_interval=args.stats_interval,
         )
-    config = load_config(args.config, dbc=args.dbc)
+    # the daemon parses its DBC every start and never reads the layouts cache: an entry is integrity-checked,
+    # not authenticated, so whoever can write the cache folder could change what the car is sent (docs/safety.md)
+    config = load_config(args.config, dbc=args.dbc, use_cache=False)
     bus = bus_config(args, config.bus)
     if args.interface is not None:
         check_interface(bus, where="--interface")
