@@ -8,6 +8,8 @@ each of which docs/safety.md ("Mutation testing") justifies as equivalent or nam
 from __future__ import annotations
 
 import argparse
+import fnmatch
+import json
 import os
 import shutil
 import subprocess
@@ -64,6 +66,17 @@ def scratch_copy(scratch: Path) -> None:
     (scratch / "setup.cfg").write_text(SETUP_CFG.format(tests=tests, ignored=ignored))
 
 
+def pending(scratch: Path, patterns: list[str]) -> list[str]:
+    """The mutants of the store in ``scratch`` that have no verdict yet and match one of ``patterns`` (any,
+    if none). mutmut re-tests every mutant a pattern names, killed ones too; naming only these resumes a run."""
+    names = []
+    for meta in sorted((scratch / "mutants" / "dbw_bridge" / "safety").glob("*.py.meta")):
+        verdicts = json.loads(meta.read_text())["exit_code_by_key"]
+        names += [name for name, code in verdicts.items() if code is None
+                  and (not patterns or any(fnmatch.fnmatchcase(name, p) for p in patterns))]
+    return names
+
+
 KILLED = ("killed", "timeout", "segfault")  # a timeout or a crash is a detected mutant too
 COLUMNS = ("killed", "survived", "no tests", "timeout", "not checked")
 
@@ -91,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scratch", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")) / f"dbw-mutation-{ROOT.name}")
     parser.add_argument("--max-children", type=int, default=1, help="parallel mutant runs (default: %(default)s)")
     parser.add_argument("--results", action="store_true", help="only print the last run's survivors")
+    parser.add_argument("--pending", action="store_true", help="only the mutants (of PATTERN...) that have no "
+                        "verdict in the store yet: resume a stopped run without re-testing the killed ones")
     parser.add_argument("patterns", nargs="*", help="only the mutants matching these fnmatch patterns, e.g. "
                         "'dbw_bridge.safety.state_machine*' (default: every mutant of dbw_bridge/safety)")
     args = parser.parse_args(argv)
@@ -99,8 +114,16 @@ def main(argv: list[str] | None = None) -> int:
     if not args.results:
         scratch.mkdir(parents=True, exist_ok=True)
         scratch_copy(scratch)
+        names = args.patterns
+        if args.pending:
+            names = pending(scratch, args.patterns)
+            if not names:
+                print("tools/mutation: no mutant without a verdict in the store" +
+                      ("" if (scratch / "mutants").is_dir() else f" ({scratch}/mutants does not exist: run without --pending)"))
+                return 0
+            print(f"tools/mutation: {len(names)} mutants without a verdict")
         run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children),
-                              *args.patterns], cwd=scratch, env=env)
+                              *names], cwd=scratch, env=env)
         if run.returncode not in (0, 1):
             return run.returncode
     results = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=scratch, env=env,
