@@ -80,3 +80,13 @@ def test_a_sample_exactly_its_timeout_old_is_fresh_and_a_hair_older_is_not(confi
         h.bridge.on_frame(h.frame(message), 0.0)  # received at 0: its age at `age` is exactly `age`
         h.bridge.step(age)
         assert bool(h.bridge.last_cycle.faults & bit) is timed_out, (role, age)
+
+
+def test_a_latched_input_adds_its_flag_to_the_timeouts_of_the_inputs_before_it(config):
+    h = ready_at_36_kmh(config)
+    until(h, 1.0)
+    h.silenced.add("VEHICLE_SPEED_RPT")  # speed (the first input) times out
+    h.inputs.TARGET_ACCEL = 20.0  # and the target (a later one) is latched
+    h.run(0.2)
+    faults = h.bridge.last_cycle.faults
+    assert faults & Fault.SPEED_TIMEOUT and faults & Fault.IMPLAUSIBLE
