@@ -37,3 +37,10 @@ def test_at_exactly_the_standstill_speed_the_direction_is_not_judged(config, dir
     assert config.safety.standstill_speed == 0.5  # 1.8 km/h
     assert not implausible(config, 1.8, direction, gear)
     assert implausible(config, 1.81, direction, gear)
+
+
+def test_direction_standstill_is_judged_above_walking_pace_not_at_it():
+    config = load_reference_config()  # DIRECTION_STANDSTILL_SPEED: 2 m/s, exactly 7.2 km/h
+    standstill = 0
+    assert not implausible(config, 7.2, standstill, DRIVE)
+    assert implausible(config, 7.21, standstill, DRIVE)
