@@ -56,3 +56,20 @@ def test_a_gear_report_not_in_use_is_recorded_as_invalid(config):
     h.run(0.3)
     assert h.bridge.last_cycle.faults & Fault.GEAR_TIMEOUT
     assert h.bridge.last_cycle.gear == "invalid"
+
+
+def test_a_gear_that_is_not_reported_is_a_timeout_not_a_mismatch(config):
+    h = ready(config)
+    h.silenced.add("GEAR_RPT")
+    h.run(0.3)
+    faults = h.bridge.last_cycle.faults
+    assert faults & Fault.GEAR_TIMEOUT and not faults & Fault.GEAR_MISMATCH
+
+
+def test_a_gear_mismatch_adds_its_flag_to_a_timeout(config):
+    h = ready(config)
+    h.silenced.add("VEHICLE_SPEED_RPT")
+    h.inputs.GEAR_STATE = 1  # REVERSE against a forward target
+    h.run(0.2)
+    faults = h.bridge.last_cycle.faults
+    assert faults & Fault.SPEED_TIMEOUT and faults & Fault.GEAR_MISMATCH
