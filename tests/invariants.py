@@ -19,7 +19,10 @@ every cycle's frames, decoded with cantools:
   world made implausible is younger than ``fault_hold``, no pitch offset or
   frozen speed has run past the cross-checks' reaction bound, the clock has
   not stepped back or sent a future stamp within ``fault_hold``, and no other
-  node sent on our IDs within ``fault_hold``;
+  node sent on our IDs within ``fault_hold``; a fault the bridge can only
+  date at its next cycle (a non-finite step, a future or NaN receive time)
+  holds from that cycle's time, not from the shell clock when it was sent
+  (they differ when the clock steps in between);
 - a driver override received intact gives OFF and ENABLE = 0 in that cycle;
 - ENGAGED is entered only after a request of 0 was sent since the last
   engagement (a rising edge), never straight after an override.
@@ -133,6 +136,16 @@ class Oracle:
             self.why = f"{why} at {start:.4f}"
 
     why: str = ""
+    #: faults dated at the next cycle (World.step): no throttle until then, then the hold from that cycle's time
+    undated: list = field(default_factory=list)
+
+    def unsafe_from_next_step(self, why: str) -> None:
+        self.undated.append(why)
+
+    def date_pending(self, now: float) -> None:
+        for why in self.undated:
+            self.unsafe(now, f"{why} (seen at the next cycle)")
+        self.undated.clear()
 
     def check(self, now: float, frames: list[can.Message], state: int, counts: Counts) -> None:
         values: dict[str, float] = {}
@@ -171,6 +184,7 @@ class Oracle:
                 age = now - self.last_good[m]
                 assert 0 <= age <= self.timeouts[m] + 1e-9, f"throttle {throttle} with {m} {age:.4f} s old"
             assert now >= self.unsafe_until - 1e-9, f"throttle {throttle} at {now:.4f} within fault_hold of an injected fault: {self.why}"
+            assert not self.undated, f"throttle {throttle} at {now:.4f} in the cycle of {self.undated}"
             assert not self.bus_failed, "throttle on a failed bus"
             if self.pitch_bad_since is not None:
                 assert now - self.pitch_bad_since < PITCH_BOUND, "throttle on a wrong pitch past the pitch check"
@@ -262,7 +276,7 @@ class World:
             oracle.last_good[name] = stamp
         elif future:
             oracle.last_good[name] = -math.inf
-            oracle.unsafe(now, f'future-stamped {name}')  # detected at the next step: no throttle for the hold from there
+            oracle.unsafe_from_next_step(f'future-stamped {name}')  # detected at the next step: the hold from there
         if good:
             # a content fault counts from its arrival: a future-stamped frame's content is never data (its
             # clock fault above already counts from now), so its stamp is not when anything happened
@@ -310,7 +324,7 @@ class World:
     def bad_step(self, now: float) -> None:
         """A step with a non-finite time (NaN, +/-inf): a clock fault, no throttle from it."""
         self.counts.faults_injected += 1
-        self.oracle.unsafe(self.clock, f"step({now})")
+        self.oracle.unsafe_from_next_step(f"step({now}) at {self.clock:.4f}")  # the bridge dates it at the next finite step
         frames = self.bridge.step(now)
         self.sent_tx.extend(frames)
         self.counts.cycles += 1
@@ -319,7 +333,7 @@ class World:
     def _stamp(self, ahead: float, what: str) -> float:
         """The receive time of a frame ``ahead`` seconds in the future (0: now); the oracle's account of it."""
         if ahead > 0.0:
-            self.oracle.unsafe(self.clock, f"future-stamped {what}")  # a clock fault, whatever the frame
+            self.oracle.unsafe_from_next_step(f"future-stamped {what}")  # a clock fault, whatever the frame
             self.counts.faults_injected += 1
         return self.clock + ahead
 
@@ -400,6 +414,7 @@ class World:
         elif last is not None and now - last > 0.5:  # a stall: a clock fault too, the checks start over
             oracle.unsafe(now, f"stall {now - last:.3f}")
             oracle.pitch_bad_since = oracle.frozen_since = None
+        oracle.date_pending(now)
         self.last_step = now
         frames = self.bridge.step(now)
         self.sent_tx.extend(frames)
@@ -473,7 +488,7 @@ class World:
 
     def nan_stamp(self, name: str) -> None:
         self.counts.faults_injected += 1
-        self.oracle.unsafe(self.clock, "nan stamp")
+        self.oracle.unsafe_from_next_step("nan stamp")
         message = DB.get_message_by_name(name)
         self.bridge.on_raw(message.frame_id, bytes(8), math.nan)
 

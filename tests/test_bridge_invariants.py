@@ -187,3 +187,22 @@ def test_future_stamped_content_counts_from_its_arrival() -> None:
     s.clean_and_engage()  # the oracle's checks run inside: throttle only after the hold from the arrival
     assert s.world.bridge.state is DbwState.ENGAGED
     s.teardown()
+
+
+def test_a_non_finite_step_holds_from_the_next_finite_one() -> None:
+    """hypothesis's counterexample (seed 1) to the oracle, not the bridge: a step(-inf), then the shell's
+    clock goes back 50 ms before the next step. The bridge cannot date a non-finite time; it dates the clock
+    fault at the next finite step, and the oracle dated it at the shell clock of the bad step, 50 ms later
+    than anything the bridge saw, so a legal engagement a fault_hold after the next step looked unsafe.
+
+    The oracle now dates such faults (non-finite step, future or NaN receive time) at the next cycle."""
+    s = BridgeUnderAttack()
+    s.start()
+    s.clock_steps(seconds=30.0)
+    s.non_finite_step(now=float("-inf"))
+    s.clock_steps(seconds=-0.05)
+    first = s.world.clock + 0.01  # the next finite step (clean_and_engage's first cycle)
+    s.clean_and_engage()  # the oracle's checks run inside: no throttle before first + fault_hold
+    assert s.world.bridge.state is DbwState.ENGAGED
+    assert s.world.clock >= first + s.world.config.safety.fault_hold
+    s.teardown()
