@@ -155,7 +155,7 @@ def test_decode_needs_a_config_or_a_dbc(tmp_path, capsys):
     log = tmp_path / "car.log"
     write_reference_log(log, seconds=0.02)
     assert main(["decode", str(log)]) == 2
-    assert "--config" in capsys.readouterr().err
+    assert capsys.readouterr().err.startswith("error: --config: give --config FILE")  # one sentence, not a tuple
     assert main(["decode", str(log), "--dbc", str(REPO / "dbc" / "dbw_reference.dbc"), "--messages", "NOPE"]) == 2
     assert "NOPE" in capsys.readouterr().err
 

@@ -102,7 +102,7 @@ def _signal_messages(config: BridgeConfig | None, dbc: str | None, names: Sequen
 
 def _run(args: argparse.Namespace) -> int:
     if args.config is None and args.dbc is None:
-        raise UsageError("--config", "give --config FILE (its roles) or --dbc FILE (its messages' signals)")
+        raise UsageError("--config: give --config FILE (its roles) or --dbc FILE (its messages' signals)")
     config = load_config(args.config, dbc=args.dbc) if args.config is not None else None
     table: DecodeTable
     if config is not None and not args.messages:
