@@ -23,7 +23,9 @@ every cycle's frames, decoded with cantools:
   date at its next cycle (a non-finite step, a future or NaN receive time)
   holds from that cycle's time, not from the shell clock when it was sent
   (they differ when the clock steps in between);
-- a driver override received intact gives OFF and ENABLE = 0 in that cycle;
+- a driver override received intact gives OFF and ENABLE = 0 in that cycle
+  (one report later when two replayed frames back to back resynchronised the
+  message's counter: the documented limit of any E2E receiver, docs/safety.md);
 - ENGAGED is entered only after a request of 0 was sent since the last
   engagement (a rising edge), never straight after an override.
 
@@ -227,6 +229,10 @@ class World:
         self.sent_tx: list[can.Message] = []
         self.last_step: float | None = None
         self.history: dict[str, list[bytes]] = {m: [] for m in MESSAGES}  # the last 16 frames sent, per message
+        # replays back to back: the counter and time of a message's last delivery when it was a replayed
+        # frame with a good checksum, and the messages a replay may have resynchronised (docs/safety.md, Limits)
+        self.replay_run: dict[str, tuple[int, float] | None] = {}
+        self.resynced: set[str] = set()
 
     @property
     def clock(self) -> float:
@@ -270,6 +276,13 @@ class World:
             data = data[:7] + bytes([data[7] ^ 0x5A])
         if not stale and name not in self.corrupt:
             self.counter[name] = (counter + 1) % 16
+        # after a resynchronisation on replayed frames the genuine frame is rejected (its counter jumps
+        # from the replayed one's) and becomes the candidate the next genuine frame follows: what it carries
+        # (an override, a request of 0) reaches the bridge one report later (the documented limit)
+        overtaken = good and name in self.resynced
+        if good:
+            self.resynced.discard(name)
+            self.replay_run[name] = None
         oracle = self.oracle
         future = stamp > now + 1e-9
         if good and not future:
@@ -297,10 +310,11 @@ class World:
                 d = self.driver
                 safety = self.config.safety
                 if (d["BRAKE_PRESSED"] or d["DISENGAGE_BUTTON"] or d["BRAKE_PEDAL_DRIVER"] > safety.driver_brake_override_pct
-                        or d["THROTTLE_PEDAL_DRIVER"] > safety.driver_throttle_override_pct) and not future:
+                        or d["THROTTLE_PEDAL_DRIVER"] > safety.driver_throttle_override_pct) and not future \
+                        and not overtaken:
                     oracle.override_pending = True
                     oracle.armed = False
-            if name == "LON_TARGET" and not values["ENGAGE_REQUEST"] and not future:
+            if name == "LON_TARGET" and not values["ENGAGE_REQUEST"] and not future and not overtaken:
                 oracle.armed = True
         if name == "VEHICLE_SPEED_RPT":
             self.speed_offset = 0.0
@@ -314,12 +328,25 @@ class World:
         """The frame of ``name`` sent ``back`` reports ago (1..12), delivered again now: a duplicate (1), a
         reordered or a replayed frame. Its counter is behind the receiver's (13..15 back it would be within
         ``max_counter_delta`` after a wrap: a documented limit of 4-bit counters), so it must never count as
-        fresh: the oracle does not count it as a good frame."""
+        fresh: the oracle does not count it as a good frame. Two replayed back to back, in sequence with each
+        other, resynchronise the receiver: the second one is data (``resynced``), the next genuine frame is lost."""
         history = self.history[name]
         if len(history) > back:
             self.counts.frames += 1
-            self.bridge.on_frame(can.Message(arbitration_id=DB.get_message_by_name(name).frame_id,
-                                             is_extended_id=False, data=history[-1 - back]), self.clock)
+            frame = can.Message(arbitration_id=DB.get_message_by_name(name).frame_id, is_extended_id=False,
+                                data=history[-1 - back])
+            if crc_ok(frame):
+                values = DB.decode_message(frame.arbitration_id, frame.data, decode_choices=False)
+                counter = values["COUNTER"]
+                before = self.replay_run.get(name)
+                # two replayed frames in sequence (1..3 ahead: within max_counter_delta) are a
+                # resynchronisation, as for any E2E receiver: the second one is data (docs/safety.md, Limits)
+                if before is not None and 0 < (counter - before[0]) % 16 <= 3:
+                    self.resynced.add(name)
+                    if name == "LON_TARGET" and not values["ENGAGE_REQUEST"]:
+                        self.oracle.armed = True
+                self.replay_run[name] = (counter, self.clock)
+            self.bridge.on_frame(frame, self.clock)
 
     def bad_step(self, now: float) -> None:
         """A step with a non-finite time (NaN, +/-inf): a clock fault, no throttle from it."""

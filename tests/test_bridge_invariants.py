@@ -12,7 +12,7 @@ import random
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
-from invariants import GLITCH, MESSAGES, TX_IDS, World, clean, run_random
+from invariants import GLITCH, MESSAGES, PERIODS, TX_IDS, World, clean, run_random
 from dbw_bridge.safety import DbwState
 
 DT = st.sampled_from([0.01, 0.01, 0.01, 0.0103, 0.0097, 0.001, 0.0, 0.02, 0.05, 0.3])
@@ -206,3 +206,24 @@ def test_a_non_finite_step_holds_from_the_next_finite_one() -> None:
     assert s.world.bridge.state is DbwState.ENGAGED
     assert s.world.clock >= first + s.world.config.safety.fault_hold
     s.teardown()
+
+
+def test_two_replayed_driver_frames_back_to_back_delay_the_override_by_one_report() -> None:
+    """hypothesis's counterexample (seed 18) to the oracle: two old driver frames replayed back to back, in
+    sequence with each other, are a resynchronisation (docs/safety.md, Limits: for any E2E receiver), so the
+    next genuine frame, the driver's brake, is rejected as a counter jump and the override arrives with the
+    genuine frame after it. The oracle now models that; the bridge's bound: OFF one report period late."""
+    w = World()
+    w.engage()
+    for _ in range(40):  # a history of driver frames to replay
+        w.advance(0.01)
+    w.silenced.add("DRIVER_RPT")
+    w.replay("DRIVER_RPT", 8)
+    w.replay("DRIVER_RPT", 7)
+    w.silenced.discard("DRIVER_RPT")
+    w.override("brake", True)
+    pressed = w.clock
+    while w.bridge.state is not DbwState.OFF:  # the oracle checks every cycle inside advance
+        w.advance(0.01)
+        assert w.clock - pressed <= 2 * PERIODS["DRIVER_RPT"] + 0.01 + 1e-9, "the override came later than one report"
+    assert w.bridge.stats.rejected[("DRIVER_RPT", "COUNTER_JUMP")] == 2  # the first replay and the first genuine frame
