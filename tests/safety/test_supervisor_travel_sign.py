@@ -50,3 +50,17 @@ def test_a_pitch_that_stops_arriving_while_engaged_is_a_timeout_not_an_internal_
     faults = h.bridge.last_cycle.faults
     assert faults & Fault.IMU_TIMEOUT and not faults & Fault.INTERNAL
     assert h.bridge.state == DbwState.SAFE_STOP
+
+
+def test_a_car_gaining_speed_backwards_against_a_released_throttle_is_stopped_as_fast_as_forwards():
+    # reversing on a flat road, a stuck throttle the speed loop answers with throttle 0: the pitch is
+    # known (0 deg), so the released-throttle check must not assume the steepest downhill
+    h = engaged(Bridge(load_reference_config()), 15.0, 0.0, reverse=True)
+    h.inputs.LONG_ACCEL = -1.0  # 1 m/s^2 more speed backwards
+    cycles = []
+    for _ in range(100):
+        h.inputs.VEH_SPEED += 1.0 * CYCLE * KMH
+        cycles += h.run(CYCLE)
+    tripped = [c for c in cycles if c.state == DbwState.SAFE_STOP]
+    assert tripped and tripped[0].t - cycles[0].t < 0.6
+    assert h.bridge.last_cycle.faults & Fault.TRACKING
