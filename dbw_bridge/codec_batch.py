@@ -113,7 +113,8 @@ class BatchDecoder:
         """
         if unknown_page not in ("raise", "mask"):
             raise ValueError(f"unknown_page must be 'raise' or 'mask', got {unknown_page!r}")
-        return self._decode(payloads, unknown_page == "raise")[0]
+        values, present, _ = self._decode(payloads, unknown_page == "raise")
+        return _masked(values, present)
 
     def with_pages(self, payloads: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """As ``self(payloads, unknown_page="mask")``, and a bool array: True for the rows whose
@@ -121,9 +122,21 @@ class BatchDecoder:
 
         :raises DecodeError: not a 2-D uint8 array, or rows shorter than the message.
         """
+        values, present, no_page = self._decode(payloads, False)
+        return _masked(values, present), no_page
+
+    def plain_pages(self, payloads: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
+        """:meth:`with_pages` without masked arrays: the plain arrays (any value where a signal is not on
+        the row's page), per paged signal a bool array (True on the rows whose page carries it; signals in
+        every frame are not in it), and the rows without a page. numpy.ma is never touched (its import
+        and its per-array overhead are about 3 % of ``replay --decode-only``, ``tools/bench_replay``).
+
+        :raises DecodeError: not a 2-D uint8 array, or rows shorter than the message.
+        """
         return self._decode(payloads, False)
 
-    def _decode(self, payloads: np.ndarray, strict: bool) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    def _decode(self, payloads: np.ndarray,
+                strict: bool) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
         layout = self.layout
         where = f"message {layout.name} (id 0x{layout.frame_id:x})"
         if not isinstance(payloads, np.ndarray) or payloads.dtype != np.uint8 or payloads.ndim != 2:
@@ -152,14 +165,10 @@ class BatchDecoder:
                 used[dtype] += 1
             values[signal.name] = self._physical(signal, words, scratch, out)
         no_page = np.zeros(rows, dtype=bool)
-        if layout.tree is None or not layout.tree.pages:
-            return values, no_page
         present: dict[str, np.ndarray] = {}
-        self._pages(layout.tree, None, values, present, strict, (), no_page)
-        return {
-            name: np.ma.MaskedArray(column, mask=~present[name]) if name in present else column
-            for name, column in values.items()
-        }, no_page
+        if layout.tree is not None and layout.tree.pages:
+            self._pages(layout.tree, None, values, present, strict, (), no_page)
+        return values, present, no_page
 
     # ---- per signal ----------------------------------------------------
 
@@ -287,6 +296,14 @@ class BatchDecoder:
                     f"{mux_name} selects no page in row(s) {shown}{more} "
                     f"(pages: {', '.join(map(str, sorted(pages)))}); pass unknown_page='mask' to mask them"
                 )
+
+
+def _masked(values: dict[str, np.ndarray], present: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The public form: a paged signal as a masked array (masked where not on the row's page)."""
+    if not present:
+        return values
+    return {name: np.ma.MaskedArray(column, mask=~present[name]) if name in present else column
+            for name, column in values.items()}
 
 
 class _Words:

@@ -175,12 +175,11 @@ class DecodeTable:
             pieces = [_table_piece(heads, channels[lines].astype(np.intp) * len(plan.heads) + part.columns.status)]
             accepted = part.columns.accepted
             for role, fmt, tail in plan.cells:
-                values = part.columns.values[role]
-                here = accepted & ~np.ma.getmaskarray(values)
+                here = accepted & part.columns.present[role]
                 codes = np.zeros(len(lines), dtype=np.intp)
                 texts = [""]  # an empty cell
                 if here.any():
-                    distinct, inverse = _distinct(np.ma.getdata(values)[here], fmt)
+                    distinct, inverse = _distinct(part.columns.data[role][here], fmt)
                     codes[here] = 1 + inverse
                     texts += distinct
                 pieces.append(_table_piece(texts, codes, ",", tail))

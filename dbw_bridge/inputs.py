@@ -322,13 +322,22 @@ class RxMessage:
 class RxColumns:
     """What :meth:`RxBatch.receive` found for a batch of one message's frames.
 
-    ``status``: per row, an E2EStatus value or :data:`NO_PAGE` (uint8). ``values``: per
-    reading, one masked array over the rows, masked where the row is not accepted or does not
-    carry the reading (another page).
+    ``status``: per row, an E2EStatus value or :data:`NO_PAGE` (uint8). ``data``: per reading,
+    one array over the rows, and ``present``: per reading, True on the rows that carry it (accepted,
+    and on a page with the reading); elsewhere ``data`` holds no value (zeros, or None for names).
+    :attr:`values` is the same as masked arrays (plain arrays are what ``replay --decode-only`` reads:
+    numpy.ma's import and per-array overhead were about 3 % of it, ``tools/bench_replay``).
     """
 
     status: np.ndarray
-    values: dict[str, np.ma.MaskedArray]
+    data: dict[str, np.ndarray]
+    present: dict[str, np.ndarray]
+
+    @property
+    def values(self) -> dict[str, np.ma.MaskedArray]:
+        """Per reading, one masked array over the rows, masked where the row is not accepted or does
+        not carry the reading (another page)."""
+        return {role: np.ma.MaskedArray(column, mask=~self.present[role]) for role, column in self.data.items()}
 
     @property
     def accepted(self) -> np.ndarray:
@@ -358,28 +367,35 @@ class RxBatch:
         status = self.receiver.check(payloads, lengths=lengths)
         status[wrong] = int(_BAD_DLC)
         taken = np.flatnonzero(status <= _ACCEPTED_MAX)
-        values: dict[str, np.ma.MaskedArray] = {}
+        data: dict[str, np.ndarray] = {}
+        present: dict[str, np.ndarray] = {}
         signals: dict[str, np.ndarray] = {}
+        pages: dict[str, np.ndarray] = {}  # paged signal -> the rows of ``taken`` that carry it
         if len(taken):
-            signals, no_page = self.decoder.with_pages(payloads[taken])
+            signals, pages, no_page = self.decoder.plain_pages(payloads[taken])
             if no_page.any():
                 status[taken[no_page]] = NO_PAGE
                 keep = ~no_page
                 taken = taken[keep]
                 signals = {name: column[keep] for name, column in signals.items()}
+                pages = {name: rows[keep] for name, rows in pages.items()}
         for reading in rx.readings:
-            columns = [signals[s] for s in reading.signals] if len(taken) else []
-            carried = np.ones(len(taken), dtype=bool)
-            for column in columns:
-                carried &= ~np.ma.getmaskarray(column)
-            where = taken[carried]
-            plain = {s: np.ma.getdata(c)[carried] for s, c in zip(reading.signals, columns)}
+            where, plain = taken, {}
+            if len(taken):
+                carried = None
+                for s in reading.signals:
+                    if s in pages:
+                        carried = pages[s] if carried is None else carried & pages[s]
+                where = taken if carried is None else taken[carried]
+                plain = {s: signals[s] if carried is None else signals[s][carried] for s in reading.signals}
             converted = reading.convert_batch(plain) if len(where) else np.empty(0)
-            out = np.ma.masked_all(rows, dtype=converted.dtype if len(where) else np.float64)
+            out = np.zeros(rows, dtype=converted.dtype) if converted.dtype != object else np.empty(rows, dtype=object)
+            here = np.zeros(rows, dtype=bool)
             if len(where):
                 out[where] = converted
-            values[reading.role] = out
-        return RxColumns(status, values)
+                here[where] = True
+            data[reading.role], present[reading.role] = out, here
+        return RxColumns(status, data, present)
 
 
 # ---------------------------------------------------------------- a config's messages
