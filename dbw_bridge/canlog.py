@@ -656,7 +656,7 @@ class CandumpReader:
             if cut < len(data):
                 pending.append(data[cut:])
             size = len(data) - cut
-            batch = parser.parse(data[:cut])
+            batch = parser.parse(data, cut)  # the first cut bytes, not copied out first
             if batch is not None:
                 yield batch
             parser.raise_pending()
@@ -787,6 +787,12 @@ def _words(padded: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
     """``width`` bytes of ``padded`` from each offset of ``at``, one row each (a copy; ``padded`` must
     have ``width`` bytes of slack at its end)."""
     return sliding_window_view(padded, width)[at]
+
+
+def _word4(padded: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The 4 bytes of ``padded`` from each offset of ``at`` as one little-endian uint32 each: a gather of
+    an unaligned word view, 2.5x a gather of 4-byte rows (``padded`` needs 4 bytes of slack)."""
+    return np.ndarray((len(padded) - 3,), dtype="<u4", buffer=padded, strides=(1,))[at]
 
 
 def _in_range(x: np.ndarray, low: int, high: int) -> np.ndarray:
@@ -935,6 +941,8 @@ class _ChunkParser:
         self.names: list[str] = []
         self.codes: dict[str, int] = {}
         self._pending: Callable[[], None] | None = None
+        self._buffer: np.ndarray | None = None
+        self._below = np.zeros(0, dtype=bool)
 
     def raise_pending(self) -> None:
         """Raise the chunk's error (a bad line or a time error), if it had one, after its frames were yielded."""
@@ -949,17 +957,29 @@ class _ChunkParser:
             self.names.append(channel)
         return code
 
-    def parse(self, text: bytes) -> FrameBatch | None:
-        """The frames of ``text`` (whole lines; the file's last one may lack its newline)."""
-        if not text:
+    def _padded(self, text: bytes, size: int) -> np.ndarray:
+        """``text[:size]``, a newline if it lacks its last one, then zeros so that a fixed-width window at
+        any line start stays inside: one copy into a buffer kept from chunk to chunk (a new one each
+        chunk, and ``text[:size]`` copied out before, cost 10 % of the parse in page faults and copies)."""
+        length = size + (not text.endswith(b"\n", 0, size))
+        if self._buffer is None or len(self._buffer) < length + _WINDOW:
+            self._buffer = np.zeros(length + (length >> 3) + _WINDOW, dtype=np.uint8)  # room for longer chunks
+            self._below = np.empty(len(self._buffer), dtype=bool)  # the whitespace test's result, kept too
+        padded = self._buffer[:length + _WINDOW]
+        padded[:size] = np.frombuffer(text, dtype=np.uint8, count=size)
+        padded[size:] = 0
+        padded[length - 1] = 10
+        return padded
+
+    def parse(self, text: bytes, size: int | None = None) -> FrameBatch | None:
+        """The frames of ``text[:size]`` (whole lines; the file's last one may lack its newline)."""
+        size = len(text) if size is None else size
+        if not size:
             return None
         first = self.next_line
-        if not text.endswith(b"\n"):
-            text += b"\n"
-        # the text, and zeros after it so that a fixed-width window at any line start stays inside
-        padded = np.frombuffer(text + bytes(_WINDOW), dtype=np.uint8)
-        buf = padded[:len(text)]
-        marks = np.flatnonzero(buf <= 32)  # whitespace, control characters and the newlines
+        padded = self._padded(text, size)
+        buf = padded[:len(padded) - _WINDOW]
+        marks = np.flatnonzero(np.less_equal(buf, 32, out=self._below[:len(buf)]))  # whitespace, controls, newlines
         kinds = buf[marks]
         newline = np.flatnonzero(kinds == 10)
         lines = len(newline)
@@ -988,13 +1008,13 @@ class _ChunkParser:
                                       first, pieces)
         fallback[rejected] = True
         bad: list[tuple[int, str]] = []
-        pieces.append(self._fallback(text, np.flatnonzero(fallback), starts, ends, first, bad))
+        pieces.append(self._fallback(text, size, np.flatnonzero(fallback), starts, ends, first, bad))
         return self._checked(pieces, bad)
 
     def _wanted(self, padded: np.ndarray, token: np.ndarray) -> np.ndarray:
         """Lines whose token starts with a wanted id text (``XXX#``, ``XXXXXXXX#`` as ``iter_raw(ids)``
         looks them up: the bytes compared as one word; past a short token lies its newline, never a '#')."""
-        keep = np.isin(_words(padded, token, 4).view("<u4").reshape(-1), self.std_keys)
+        keep = np.isin(_word4(padded, token), self.std_keys)
         if self.any_ext:
             head = _words(padded, token, 9)
             keep |= (head[:, 8] == 35) & np.isin(head[:, :8].copy().view("<u8").reshape(-1), self.ext_keys)
@@ -1101,11 +1121,12 @@ class _ChunkParser:
                            np.full(len(take), size, dtype=np.uint8), data))
         return ~ok & ~dropped
 
-    def _fallback(self, text: bytes, rows: np.ndarray, starts: np.ndarray, ends: np.ndarray, first: int,
+    def _fallback(self, text: bytes, size: int, rows: np.ndarray, starts: np.ndarray, ends: np.ndarray, first: int,
                   bad: list[tuple[int, str]]) -> tuple:
-        """The odd lines through the reader's own loop (times kept as read; bad lines recorded)."""
-        lines = [(first + r, text[s:e + 1]) for r, s, e in zip(rows.tolist(), starts[rows].tolist(),
-                                                                 ends[rows].tolist())]
+        """The odd lines of ``text[:size]`` through the reader's own loop (times kept as read; bad lines
+        recorded). A last line without its newline ends at ``size``, where the parse gave it one."""
+        lines = [(first + r, text[s:e + 1] if e < size else text[s:size] + b"\n")
+                 for r, s, e in zip(rows.tolist(), starts[rows].tolist(), ends[rows].tolist())]
         record = lambda number, problem: bad.append((number, problem))  # noqa: E731
         scan = self.reader._scan
         # one line at a time, to know each frame's line (odd lines are few: a generator each is cheap)
