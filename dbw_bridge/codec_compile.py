@@ -34,8 +34,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-import bitstruct.c  # the C extension cantools decodes with (a dependency of cantools)
-
 from dbw_bridge.codec_layout import (
     MessageLayout,
     PageNode,
@@ -344,6 +342,8 @@ def _gen_decode(src: _Source) -> None:
                 if not chosen:
                     continue
                 fmt, names = _bitstruct_format(chosen, n, order)
+                import bitstruct.c  # the C extension cantools decodes with; CAN FD only (3 ms of start-up)
+
                 unpack = src.add(bitstruct.c.compile(fmt).unpack, "U")
                 variables = [f"{letter}{i}" for i in range(len(names))]
                 lines.append(f"{indent}{', '.join(variables)}, = {unpack}({arg})")

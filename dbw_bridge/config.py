@@ -23,7 +23,7 @@ from typing import Any
 
 from dbw_bridge.codec import DbcCodec, MessageLayout, load_layouts
 from dbw_bridge.control.calibration import CalibrationTable
-from dbw_bridge.control.longitudinal import LonControllerConf
+from dbw_bridge.control.conf import LonControllerConf
 from dbw_bridge.data import find_config
 from dbw_bridge.e2e import SCHEMES, make_scheme
 from dbw_bridge.errors import ConfigError, DbcError, InvalidValue

@@ -44,6 +44,7 @@ import os
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, fields
+from functools import cache
 from operator import attrgetter, itemgetter
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -64,7 +65,6 @@ from dbw_bridge.canlog import (
     raw_batches,
 )
 from dbw_bridge.config import BridgeConfig
-from dbw_bridge.control.types import LonDebug
 from dbw_bridge.errors import InvalidValue
 from dbw_bridge.fileio import OutputDir, atomic_write
 from dbw_bridge.params import check_number
@@ -293,7 +293,17 @@ def _until_time(frames: Iterator[RawFrame], end: float) -> Iterator[RawFrame]:
 
 _CYCLE_RECORD = ("speed", "gear", "pitch", "target_speed", "target_accel")
 _COMMAND = ("throttle_pct", "brake_pct", "enable", "accel_cmd")
-_DEBUG_FIELDS = tuple(f.name for f in fields(LonDebug))
+
+
+@cache
+def _debug_layout() -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The controller's LonDebug fields and their ``%`` formats (imported here: a ``--decode-only``
+    process does not load the controller, see dbw_bridge.control)."""
+    from dbw_bridge.control.types import LonDebug
+
+    names = tuple(f.name for f in fields(LonDebug))
+    formats = tuple({"float": "%.9g", "bool": "%d", "int": "%d"}.get(str(f.type), "%s") for f in fields(LonDebug))
+    return names, formats
 
 
 def cycle_columns(config: BridgeConfig) -> tuple[str, ...]:
@@ -313,7 +323,7 @@ def cycle_columns(config: BridgeConfig) -> tuple[str, ...]:
         + tuple(f"in_{role}" for role in config.inputs)
         + _CYCLE_RECORD
         + tuple(f"cmd_{name}" for name in _COMMAND)
-        + tuple(f"dbg_{name}" for name in _DEBUG_FIELDS)
+        + tuple(f"dbg_{name}" for name in _debug_layout()[0])
     )
 
 
@@ -336,11 +346,6 @@ def _role_format(cfg: Any) -> str:
     if cfg.si_unit == "" and cfg.values is None:
         return "%d"
     return "%.9g"
-
-
-_DEBUG_FORMATS = tuple(
-    {"float": "%.9g", "bool": "%d", "int": "%d"}.get(str(f.type), "%s") for f in fields(LonDebug)
-)
 
 
 def _fault_text(faults: int, cache: dict[int, str]) -> str:
@@ -770,9 +775,10 @@ def cycle_row_maker(config: BridgeConfig, bridge: Bridge, time_offset: float = 0
         all_roles = lambda v: ()  # noqa: E731
     role_fmts = [(r, _role_format(config.inputs[r])) for r in roles]
     role_fmt = ",".join(f for _, f in role_fmts)
-    debug_of = attrgetter(*_DEBUG_FIELDS)
-    debug_fmt = ",".join(_DEBUG_FORMATS)
-    no_debug = "," * (len(_DEBUG_FIELDS) - 1)
+    debug_fields, debug_formats = _debug_layout()
+    debug_of = attrgetter(*debug_fields)
+    debug_fmt = ",".join(debug_formats)
+    no_debug = "," * (len(debug_fields) - 1)
     head_fmt = "%.6f,%s,%s,"
     body_fmt = ",%.9g,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%d,%.9g,"
     if not roles:
