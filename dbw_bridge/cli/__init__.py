@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
+import gc
 import importlib
 import logging
 import os
@@ -223,13 +224,21 @@ def _report(error: Exception) -> int:
     return EXIT_FAILED
 
 
-def run_command(make_parser: Callable[[], argparse.ArgumentParser], argv: Sequence[str] | None = None) -> int:
+def run_command(make_parser: Callable[[], argparse.ArgumentParser], argv: Sequence[str] | None = None,
+                *, own_process: bool | None = None) -> int:
     """Parse ``argv`` with ``make_parser()`` and run the chosen ``func`` inside the error boundary.
 
     Returns the exit status (see the module docstring); with ``--debug`` errors propagate with
-    their traceback instead.
+    their traceback instead. ``own_process`` (default: ``argv`` not given): this is the process's
+    own command, whose start-up objects may be frozen out of the garbage collector (see below).
     """
     global _deferring
+    # The subcommand's imports make about 10^5 objects that live as long as the process: the cyclic
+    # garbage collector is paused while they are made, and when this is the process's own command
+    # they are frozen out of its later passes (gc.freeze), which otherwise traverse them again and
+    # again: 20-30 ms of a 0.7 s ``replay --decode-only`` (gc.callbacks). A caller that runs commands
+    # in its own process (the tests) keeps its collector as it was.
+    own_process = argv is None if own_process is None else own_process
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # before parsing, which may itself fail
     root = logging.getLogger()
@@ -238,9 +247,15 @@ def run_command(make_parser: Callable[[], argparse.ArgumentParser], argv: Sequen
         with _interrupt_handlers():
             try:
                 _deferring = True
+                collecting = gc.isenabled()
+                gc.disable()
                 try:
                     parser = make_parser()
                 finally:
+                    if collecting:
+                        gc.enable()
+                    if own_process:
+                        gc.freeze()
                     _raise_deferred()
                 args = parser.parse_args(argv)
                 debug = bool(getattr(args, "debug", False))
@@ -276,5 +291,6 @@ def run_command(make_parser: Callable[[], argparse.ArgumentParser], argv: Sequen
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``dbw-bridge`` with ``argv`` (default: ``sys.argv[1:]``); return the exit status."""
+    own_process = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
-    return run_command(lambda: build_parser(_command_of(argv)), argv)
+    return run_command(lambda: build_parser(_command_of(argv)), argv, own_process=own_process)
