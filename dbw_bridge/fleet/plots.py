@@ -127,6 +127,21 @@ def _numeric(values: Sequence[Any]) -> bool:
 
 #: Metrics drawn against every varied parameter in sweep.png (the first ones of the histograms).
 SCATTERED = 2
+#: sweep.png's fixed margins [in]: left of a panel (its tick labels and y label), below it (tick labels and x
+#: label; more under rotated category names), above the first row (the title), below the last (the legend).
+#: A fixed layout instead of matplotlib's constrained layout, which measures every text and draws the figure
+#: twice (docs/fleet.md: sweep.png is most of the client's serial part of a sweep).
+_LEFT_IN, _RIGHT_IN, _BELOW_IN, _BELOW_ROTATED_IN, _TOP_IN, _LEGEND_IN = 0.75, 0.2, 0.6, 0.95, 0.45, 0.4
+#: Ticks per axis at most (matplotlib's default is up to 9 on a panel this size): each tick is a few artists to
+#: make and draw, the largest part of what is left.
+_TICKS = 5
+#: Characters of a category's tick label at most (rotated under its panel, in the room the layout keeps).
+_CATEGORY_CHARS = 16
+
+
+def _short(category: str) -> str:
+    """A category's tick label, its end kept if long (sweep.csv has the whole name): the fixed layout's room."""
+    return category if len(category) <= _CATEGORY_CHARS else "\u2026" + category[-(_CATEGORY_CHARS - 1):]
 
 
 def write_sweep_png(rows: Sequence[dict[str, Any]], parameters: Sequence[str],
@@ -139,16 +154,22 @@ def write_sweep_png(rows: Sequence[dict[str, Any]], parameters: Sequence[str],
         return None
     ran = [r for r in rows if r["status"] in ("PASS", "FAIL")]
     scattered = list(metrics[:SCATTERED]) if parameters else []
+    categorical = {p for p in parameters if not _numeric([v for r in ran if (v := r["params"].get(p)) is not None])}
     ncols = max(len(metrics), len(parameters), 1)
     nrows = 1 + len(scattered)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.6 * ncols + 1, 3.1 * nrows + 0.8), squeeze=False,
-                             constrained_layout=True)
-    for ax in axes.flat:
-        ax.set_visible(False)
+    width, height = 3.6 * ncols + 1, 3.1 * nrows + 0.8
+    below = _BELOW_ROTATED_IN if categorical else _BELOW_IN
+    bottom = (below + (_LEGEND_IN if scattered else 0.0)) / height
+    top = 1.0 - _TOP_IN / height
+    panel_w = (width * (1.0 - (_LEFT_IN + _RIGHT_IN) / width) - _LEFT_IN * (ncols - 1)) / ncols
+    panel_h = (height * (top - bottom) - below * (nrows - 1)) / nrows
+    fig = plt.figure(figsize=(width, height))
+    grid = fig.add_gridspec(nrows, ncols, left=_LEFT_IN / width, right=1.0 - _RIGHT_IN / width, bottom=bottom,
+                            top=top, wspace=_LEFT_IN / panel_w, hspace=below / panel_h)
     colour = {"PASS": "#1a9850", "FAIL": "#d73027"}
-    for j, (key, label, goal) in enumerate(metrics):
-        ax = axes[0][j]
-        ax.set_visible(True)
+    for j, (key, label, goal) in enumerate(metrics):  # only the panels drawn are made
+        ax = fig.add_subplot(grid[0, j])
+        ax.locator_params(nbins=_TICKS)
         values = [r[key] for r in ran if isinstance(r.get(key), (int, float)) and math.isfinite(r[key])]
         if values:
             ax.hist(values, bins=min(30, max(5, len(values) // 3)), color="#4575b4", alpha=0.85)
@@ -162,15 +183,16 @@ def write_sweep_png(rows: Sequence[dict[str, Any]], parameters: Sequence[str],
         positive = [v for v in values_all if v > 0]
         log_scale = bool(positive) and len(positive) == len(values_all) and max(positive) / min(positive) > 30
         for j, parameter in enumerate(parameters):
-            ax = axes[i][j]
-            ax.set_visible(True)
+            ax = fig.add_subplot(grid[i, j])
+            ax.locator_params(nbins=_TICKS)
             values = [r["params"].get(parameter) for r in ran]
-            if _numeric([v for v in values if v is not None]):
+            if parameter not in categorical:
                 positions = values
             else:
                 categories = sorted({str(v) for v in values})
                 positions = [categories.index(str(v)) for v in values]
-                ax.set_xticks(range(len(categories)), categories, rotation=30, ha="right", fontsize=7)
+                ax.set_xticks(range(len(categories)), [_short(c) for c in categories], rotation=30, ha="right",
+                              fontsize=7)
             for status in ("FAIL", "PASS"):  # passes drawn last: a pass is never hidden under a fail
                 pts = [(x, r[key]) for x, r in zip(positions, ran) if r["status"] == status
                        and isinstance(r.get(key), (int, float)) and math.isfinite(r[key])]
@@ -187,6 +209,7 @@ def write_sweep_png(rows: Sequence[dict[str, Any]], parameters: Sequence[str],
     handles = [plt.Line2D([], [], marker="o", ls="", color=c, label=s) for s, c in colour.items()]
     if scattered:
         handles.append(plt.Line2D([], [], ls="--", color="#d73027", label="goal"))
-        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=9)
-    fig.suptitle(title, fontsize=12)
+        fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.1 / height), ncol=len(handles),
+                   fontsize=9)
+    fig.suptitle(title, fontsize=12, y=1.0 - 0.12 / height, va="top")
     return _save(fig, plt, path)
