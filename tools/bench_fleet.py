@@ -10,7 +10,9 @@ Two workloads, each the real task functions of ``dbw-bridge replay --jobs`` and
 
 Contenders, side by side in this run, each ``--repeat`` times interleaved (the
 median counts): ``sequential`` (the same task functions one after the other in
-this process, no Dask: the plain sequential run), ``dask 1 worker`` and ``dask N
+this process, no Dask: the plain sequential run; its config and scenario
+caches cleared before each run, as a fresh process and a Dask run's new workers
+start), ``dask 1 worker`` and ``dask N
 workers`` (embedded LocalClusters on 127.0.0.1 as ``--jobs`` starts them, with
 the runner's engine settings, ``EMBEDDED_ENGINE_CONFIG``), and the same two
 with Dask's own defaults (``, Dask defaults``: the engine as it was before those
@@ -27,6 +29,11 @@ scheduler, the nannies and the client's event loop). On 2 cores every second
 of CPU outside the task threads is taken from the tasks: the total CPU per
 task against the sequential run's is the overhead that bounds the scaling,
 and it can be read on a loaded machine, where the wall-time ratios cannot.
+The wall time of each run is split too, from a record of every task's start
+and end in the process that ran it: before the first task, in tasks, between
+tasks, the tail (imbalance at the end) and after the last task (the results'
+way back and the client's summary files and PNG), with one task's mean wall
+and CPU time.
 
 Goals (issue 14): N=2 workers give at least 1.7x the 1-worker throughput for
 both workloads (needs an idle 2-core machine: on a shared one the ratio
@@ -55,6 +62,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from bench_replay_gen import generate_reference_log  # noqa: E402
 
+from dbw_bridge.fleet import cache  # noqa: E402
 from dbw_bridge.fleet.engine import dask_runner, open_client, run_tasks, sequential_runner  # noqa: E402
 from dbw_bridge.fleet.logs import find_logs  # noqa: E402
 from dbw_bridge.fleet.replays import fleet_replay  # noqa: E402
@@ -68,8 +76,9 @@ GOAL_SCALING = 1.7
 GOAL_OVERHEAD = 0.10
 #: The engine settings of the baseline contenders: Dask's own defaults (what the embedded cluster ran with before).
 DASK_DEFAULTS: dict[str, Any] = {}
-#: The modules a worker's first task imports (counted in the start-up here, in the first task of a CLI run).
-TASK_MODULES = ("dbw_bridge.fleet.replays", "dbw_bridge.fleet.sweeps")
+#: The modules a worker's first task imports (counted in the start-up here, in the first task of a CLI run);
+#: dbw_bridge.sim.bench is imported by the sweep task itself (run_variant), not by dbw_bridge.fleet.sweeps.
+TASK_MODULES = ("dbw_bridge.fleet.replays", "dbw_bridge.fleet.sweeps", "dbw_bridge.sim.bench")
 #: CPU classes, in print order: (key, column heading).
 CPU_CLASSES = (("tasks", "tasks"), ("worker_engine", "worker eng"), ("client_main", "client main"),
                ("client_engine", "client eng"))
@@ -108,12 +117,65 @@ def _sweep_file(path: Path, variants: int, duration: float) -> Path:
     return path
 
 
+class _Recorded:
+    """A task function that appends the process, start, end (time.time) and thread CPU of every call to a file,
+    in whichever process runs it: where a run's wall time goes. (Pickled by value: this script is __main__.)"""
+
+    def __init__(self, fn: Callable[[Any], Any], path: Path) -> None:
+        self.fn, self.path = fn, str(path)
+
+    def __call__(self, payload: Any) -> Any:
+        start, cpu = time.time(), time.thread_time()
+        try:
+            return self.fn(payload)
+        finally:
+            end, cpu = time.time(), time.thread_time() - cpu
+            with open(self.path, "a") as handle:
+                handle.write(f"{os.getpid()} {start!r} {end!r} {cpu!r}\n")
+
+
+def _recording(run: Callable[..., Any], path: Path) -> Callable[..., Any]:
+    """``run`` (a runner) with every task recorded into ``path`` (see :class:`_Recorded`)."""
+
+    def recorded(fn: Callable[[Any], Any], payloads: Any, name: str, progress: Any = None) -> Any:
+        return run(_Recorded(fn, path), payloads, name, progress)
+
+    return recorded
+
+
+#: The wall-time split of a run, in print order: (key, column heading).
+WALL_CLASSES = (("before", "to 1st task"), ("in_tasks", "in tasks"), ("gaps", "between"), ("tail", "tail"),
+                ("after", "after last"))
+
+
+def _wall_split(path: Path, start: float, end: float) -> dict[str, float]:
+    """A run's wall time [s] by phase, from its task records: before the first task starts (the client's
+    preparation and the dispatch), in tasks and between tasks (per worker, the mean over the workers), the
+    tail (the last task's end after the first worker ran out of work: imbalance), after the last task ends
+    (the result's way back and the client's summary: sweep.csv, sweep.png, fleet.*); also the mean wall and
+    thread CPU of one task."""
+    records: dict[str, list[tuple[float, float, float]]] = {}
+    for line in path.read_text().splitlines():
+        pid, t0, t1, cpu = line.split()
+        records.setdefault(pid, []).append((float(t0), float(t1), float(cpu)))
+    spans = [sorted(r) for r in records.values()]
+    every = [t for r in spans for t in r]
+    ends = [r[-1][1] for r in spans]
+    return {"before": min(t[0] for t in every) - start,
+            "in_tasks": statistics.mean(sum(t1 - t0 for t0, t1, _ in r) for r in spans),
+            "gaps": statistics.mean(sum(b[0] - a[1] for a, b in zip(r, r[1:])) for r in spans),
+            "tail": max(ends) - min(ends), "after": end - max(ends),
+            "task_wall": statistics.mean(t1 - t0 for t0, t1, _ in every),
+            "task_cpu": statistics.mean(cpu for _, _, cpu in every)}
+
+
 @dataclasses.dataclass
 class Run:
-    """One timed run: wall time and CPU time [s] per class (CPU_CLASSES)."""
+    """One timed run: wall time, CPU time [s] per class (CPU_CLASSES) and the wall split (_wall_split)."""
 
     wall: float
     cpu: dict[str, float]
+    split: dict[str, float] = dataclasses.field(default_factory=dict)
 
     @property
     def total(self) -> float:
@@ -131,14 +193,15 @@ def _cpu_now(client: Any) -> dict[str, float]:
             "client_engine": here_all - here_main}
 
 
-def _timed(fn: Callable[[], Any], client: Any) -> Run:
-    """Wall time and CPU split of one run (for ``sequential``, client is None and the work is client_main)."""
+def _timed(fn: Callable[[Path], Any], client: Any, records: Path) -> Run:
+    """Wall time, CPU split and wall split of one run, ``fn(records)`` (for ``sequential``, client is None and
+    the work is client_main)."""
     before = _cpu_now(client)
-    wall = time.perf_counter()
-    fn()
-    wall = time.perf_counter() - wall
+    start, wall = time.time(), time.perf_counter()
+    fn(records)
+    wall, end = time.perf_counter() - wall, time.time()
     after = _cpu_now(client)
-    return Run(wall, {k: after[k] - before[k] for k in after})
+    return Run(wall, {k: after[k] - before[k] for k in after}, _wall_split(records, start, end))
 
 
 def _key(name: str) -> str:
@@ -175,6 +238,10 @@ def main(argv: list[str] | None = None) -> int:
         for i in range(args.logs if "replay" in chosen else 0):
             generate_reference_log(tmp / "logs" / f"drive_{i:03d}.log", args.log_seconds, seed=i)
         logs = find_logs([str(tmp / "logs")]) if "replay" in chosen else []
+        # matplotlib imported once before every contender (the client's PNG), not by whichever runs first
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot  # noqa: F401
         spec = load_sweep(_sweep_file(tmp / "sweep.yaml", args.variants, args.duration))
         spec = dataclasses.replace(spec, variants=spec.variants[: args.variants])
         print(f"replay: {len(logs)} logs x {args.log_seconds:g} s of bus; sweep: "
@@ -199,9 +266,14 @@ def main(argv: list[str] | None = None) -> int:
             for workload, run_workload in workloads.items():
                 for name in names:
                     out = tmp / f"{workload}-{_key(name)}-{r}"
+                    records = tmp / f"tasks-{workload}-{_key(name)}-{r}.txt"
                     if name == "sequential":
+                        # as a fresh process would: the config and scenario loaded again (a Dask run's new
+                        # workers do), the imports kept (the Dask contenders' are in their start-up)
+                        cache.clear()
                         times.setdefault((workload, name), []).append(
-                            _timed(lambda: run_workload(sequential_runner(), out), None))
+                            _timed(lambda rec: run_workload(_recording(sequential_runner(), rec), out), None,
+                                   records))
                         continue
                     # a cluster per run, closed before the next contender runs: an idle cluster's scheduler,
                     # nannies and workers still take CPU, and on 2 cores that is CPU the running one lacks
@@ -212,7 +284,8 @@ def main(argv: list[str] | None = None) -> int:
                         client.run(_import_task_modules)
                         startup[name].append(time.perf_counter() - t0)
                         times.setdefault((workload, name), []).append(
-                            _timed(lambda: run_workload(dask_runner(client), out), client))
+                            _timed(lambda rec: run_workload(_recording(dask_runner(client), rec), out), client,
+                                   records))
                         t0 = time.perf_counter()
                         if r == 0 and workload == chosen[0] and name == scaled:
                             t1 = time.perf_counter()
@@ -249,6 +322,18 @@ def main(argv: list[str] | None = None) -> int:
         figures[f"{workload}_cpu_s_per_task"] = seq_cpu
         print("  (tasks: the workers' task threads; worker eng: the rest of the worker processes; client main: "
               "this process's main thread, config, summary, PNG; client eng: its scheduler, nannies and client loop)")
+        print(f"  wall [s] by phase (median of {args.repeat}; in tasks and between: per worker, mean over the workers)"
+              " and one task's mean wall and thread CPU [ms]:")
+        print(f"  {'contender':<29} " + " ".join(f"{h:>11}" for _, h in WALL_CLASSES)
+              + f" {'task wall':>10} {'task CPU':>9}")
+        for name in contenders:
+            runs = times[(workload, name)]
+            split = {k: statistics.median(x.split[k] for x in runs) for k in runs[0].split}
+            print(f"  {name:<29} " + " ".join(f"{split[k]:>11.2f}" for k, _ in WALL_CLASSES)
+                  + f" {split['task_wall'] * 1000:>10.0f} {split['task_cpu'] * 1000:>9.0f}")
+            figures.update({f"{workload}_{_key(name)}_wall_{k}_s": v for k, v in split.items()})
+        print("  (to 1st task: the client's preparation and the dispatch; tail: the last task's end after the first "
+              "worker ran out of work; after last: the result's way back and the summary files and PNG)")
         for suffix, _ in engines:
             one, many = f"dask 1 worker{suffix}", f"{scaled}{suffix}"
             scaling = med[one]["wall"] / med[many]["wall"]
