@@ -10,16 +10,15 @@ Two workloads, each the real task functions of ``dbw-bridge replay --jobs`` and
 
 Contenders, side by side in this run, each ``--repeat`` times interleaved (the
 median counts): ``sequential`` (the same task functions one after the other in
-this process, no Dask: the plain sequential run; its config and scenario
-caches cleared before each run, as a fresh process and a Dask run's new workers
-start), ``dask 1 worker`` and ``dask N
+this process, no Dask: the plain sequential run), ``dask 1 worker`` and ``dask N
 workers`` (embedded LocalClusters on 127.0.0.1 as ``--jobs`` starts them, with
 the runner's engine settings, ``EMBEDDED_ENGINE_CONFIG``), and the same two
 with Dask's own defaults (``, Dask defaults``: the engine as it was before those
 settings, the baseline). Each cluster is started once before the runs; its
 start-up (the worker processes, and the imports a worker's first task would
 do) is reported on its own, with its close, and in a whole-command figure
-(start-up + run + close).
+(start-up + run + close). Before each run this process's config and scenario
+caches are cleared, as a fresh command and a Dask run's new workers start.
 
 For each Dask contender the CPU time is split by where it is spent: the task
 threads of the workers (the work), the rest of the worker processes (Dask's
@@ -267,10 +266,10 @@ def main(argv: list[str] | None = None) -> int:
                 for name in names:
                     out = tmp / f"{workload}-{_key(name)}-{r}"
                     records = tmp / f"tasks-{workload}-{_key(name)}-{r}.txt"
+                    # every run as a fresh process would: its config and scenarios loaded again (a Dask run's
+                    # new workers do too), the imports kept (the Dask contenders' are in their start-up)
+                    cache.clear()
                     if name == "sequential":
-                        # as a fresh process would: the config and scenario loaded again (a Dask run's new
-                        # workers do), the imports kept (the Dask contenders' are in their start-up)
-                        cache.clear()
                         times.setdefault((workload, name), []).append(
                             _timed(lambda rec: run_workload(_recording(sequential_runner(), rec), out), None,
                                    records))

@@ -48,8 +48,9 @@ from typing import Any, Literal
 
 from dbw_bridge.data import find_cycle, find_scenario, find_vehicle
 from dbw_bridge.errors import ConfigError
+from dbw_bridge.fleet import cache
 from dbw_bridge.params import check_document, check_ranges, did_you_mean, from_mapping, param, read_yaml
-from dbw_bridge.sim.scenario import Expect, VehicleOverrides, load_scenario
+from dbw_bridge.sim.scenario import Expect, VehicleOverrides
 from dbw_bridge.sim.vehicle_model import VehicleParams
 
 __all__ = ["MAX_VARIANTS", "SensorNoise", "SweepSettings", "SweepSpec", "TableError", "Variant", "load_sweep",
@@ -322,7 +323,8 @@ def sweep_from_mapping(document: Any, source: str = "<sweep>", base: Path | None
     settings = from_mapping(SweepSettings, {k: v for k, v in document.items() if k not in ("vary", "expect")},
                             source)
     scenario = _resolve("scenario", settings.scenario, base, f"{source}: scenario")
-    load_scenario(scenario)  # a bad base scenario is the sweep file's error, before any work
+    # a bad base scenario is the sweep file's error, before any work; kept for the summary's goals (sweeps._goals)
+    cache.cached_scenario(str(Path(scenario).resolve()))
     cycle = _resolve("cycle", settings.cycle, base, f"{source}: cycle") if settings.cycle is not None else None
     vehicle_file = None
     if settings.vehicle_file is not None:
@@ -334,7 +336,7 @@ def sweep_from_mapping(document: Any, source: str = "<sweep>", base: Path | None
     from_mapping(Expect, expect, f"{source}: expect")  # checked now, applied to each variant's scenario
     axes, scenarios, cycles = _axes(document["vary"], source, base, settings.sample)
     for name, path in scenarios.items():
-        load_scenario(path)
+        cache.cached_scenario(str(Path(path).resolve()))
     scenarios.setdefault(settings.scenario, scenario)
     if cycle is not None:
         cycles.setdefault(settings.cycle, cycle)  # type: ignore[index]

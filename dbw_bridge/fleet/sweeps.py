@@ -41,7 +41,7 @@ from dbw_bridge.fleet.outdir import remove_leftovers, staged_dir
 from dbw_bridge.fleet.replays import Runner
 from dbw_bridge.fleet.sweep_file import SensorNoise, SweepSpec, TableError, Variant
 from dbw_bridge.params import from_mapping
-from dbw_bridge.sim.scenario import Expect, NodeSpec, Scenario, load_scenario
+from dbw_bridge.sim.scenario import Expect, NodeSpec, Scenario
 from dbw_bridge.sim.vehicle_model import VehicleParams
 
 __all__ = ["METRICS", "SweepResult", "VariantTask", "build_variant", "format_sweep", "run_sweep", "run_variant",
@@ -309,7 +309,7 @@ def _csv_text(result: SweepResult) -> str:
 
 
 def _goals(spec: SweepSpec) -> Expect:
-    base = load_scenario(spec.scenarios[spec.settings.scenario])
+    base = cache.cached_scenario(str(Path(spec.scenarios[spec.settings.scenario]).resolve()))
     return from_mapping(Expect, dict(spec.expect), f"{spec.source}: expect", base=base.expect)
 
 
