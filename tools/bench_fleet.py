@@ -10,12 +10,15 @@ Two workloads, each the real task functions of ``dbw-bridge replay --jobs`` and
 
 Contenders, side by side in this run, each ``--repeat`` times interleaved (the
 median counts): ``sequential`` (the same task functions one after the other in
-this process, no Dask: the plain sequential run), ``dask 1 worker`` and ``dask N
-workers`` (embedded LocalClusters on 127.0.0.1 as ``--jobs`` starts them, with
-the runner's engine settings, ``EMBEDDED_ENGINE_CONFIG``), and the same two
-with Dask's own defaults (``, Dask defaults``: the engine as it was before those
-settings, the baseline). Each cluster is started once before the runs; its
-start-up (the worker processes, and the imports a worker's first task would
+this process, no Dask: the plain sequential run), ``N processes, no Dask`` (the
+same tasks split over N plain processes forked from this one, each running its
+share one after the other: what this machine gives for the work on N cores, a
+reference only), ``dask 1 worker`` and ``dask N workers`` (embedded
+LocalClusters on 127.0.0.1 as ``--jobs`` starts them, with the runner's engine
+settings, ``EMBEDDED_ENGINE_CONFIG``), and the same two with Dask's own
+defaults (``, Dask defaults``: the engine as it was before those settings, the
+baseline). Each Dask run has a cluster of its own, closed before the next
+contender runs; its start-up (the worker processes, and the imports a worker's first task would
 do) is reported on its own, with its close, and in a whole-command figure
 (start-up + run + close). Before each run this process's config and scenario
 caches are cleared, as a fresh command and a Dask run's new workers start.
@@ -47,6 +50,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import multiprocessing
 import os
 import statistics
 import sys
@@ -62,7 +66,15 @@ sys.path.insert(0, str(ROOT / "tools"))
 from bench_replay_gen import generate_reference_log  # noqa: E402
 
 from dbw_bridge.fleet import cache  # noqa: E402
-from dbw_bridge.fleet.engine import dask_runner, open_client, run_tasks, sequential_runner  # noqa: E402
+from dbw_bridge.fleet.engine import (  # noqa: E402
+    TaskOutcome,
+    TaskRun,
+    dask_runner,
+    open_client,
+    run_sequential,
+    run_tasks,
+    sequential_runner,
+)
 from dbw_bridge.fleet.logs import find_logs  # noqa: E402
 from dbw_bridge.fleet.replays import fleet_replay  # noqa: E402
 from dbw_bridge.fleet.sweep_file import load_sweep  # noqa: E402
@@ -133,6 +145,29 @@ class _Recorded:
                 handle.write(f"{os.getpid()} {start!r} {end!r} {cpu!r}\n")
 
 
+def _run_share(job: tuple[Callable[[Any], Any], list[Any]]) -> TaskRun:
+    fn, payloads = job
+    cache.clear()  # as a fresh process's
+    return run_sequential(fn, payloads)
+
+
+def _processes_runner(pool: Any, n: int) -> Callable[..., Any]:
+    """A runner of the tasks on ``pool``, ``n`` plain processes forked from this one before any Dask cluster
+    started (imports done, no Dask), each running every n-th task one after the other: the machine's own
+    ceiling for this work on n cores, a reference for the Dask contenders only (the fleet commands run on Dask)."""
+
+    def run(fn: Callable[[Any], Any], payloads: Any, name: str, progress: Any = None) -> TaskRun:
+        shares = [list(range(i, len(payloads), n)) for i in range(n)]
+        runs = pool.map(_run_share, [(fn, [payloads[i] for i in share]) for share in shares], chunksize=1)
+        outcomes: list[TaskOutcome | None] = [None] * len(payloads)
+        for share, part in zip(shares, runs):
+            for i, outcome in zip(share, part.outcomes):
+                outcomes[i] = dataclasses.replace(outcome, index=i)
+        return TaskRun([o for o in outcomes if o is not None])
+
+    return run
+
+
 def _recording(run: Callable[..., Any], path: Path) -> Callable[..., Any]:
     """``run`` (a runner) with every task recorded into ``path`` (see :class:`_Recorded`)."""
 
@@ -165,7 +200,7 @@ def _wall_split(path: Path, start: float, end: float) -> dict[str, float]:
             "gaps": statistics.mean(sum(b[0] - a[1] for a, b in zip(r, r[1:])) for r in spans),
             "tail": max(ends) - min(ends), "after": end - max(ends),
             "task_wall": statistics.mean(t1 - t0 for t0, t1, _ in every),
-            "task_cpu": statistics.mean(cpu for _, _, cpu in every)}
+            "task_cpu": statistics.mean(cpu for _, _, cpu in every), "tasks_cpu": sum(cpu for _, _, cpu in every)}
 
 
 @dataclasses.dataclass
@@ -192,7 +227,7 @@ def _cpu_now(client: Any) -> dict[str, float]:
             "client_engine": here_all - here_main}
 
 
-def _timed(fn: Callable[[Path], Any], client: Any, records: Path) -> Run:
+def _timed(fn: Callable[[Path], Any], client: Any, records: Path, forked: bool = False) -> Run:
     """Wall time, CPU split and wall split of one run, ``fn(records)`` (for ``sequential``, client is None and
     the work is client_main)."""
     before = _cpu_now(client)
@@ -200,7 +235,11 @@ def _timed(fn: Callable[[Path], Any], client: Any, records: Path) -> Run:
     fn(records)
     wall, end = time.perf_counter() - wall, time.time()
     after = _cpu_now(client)
-    return Run(wall, {k: after[k] - before[k] for k in after}, _wall_split(records, start, end))
+    cpu, split = {k: after[k] - before[k] for k in after}, _wall_split(records, start, end)
+    if forked:  # the no-Dask processes' CPU: their task threads', as recorded
+        cpu["tasks"] = split.pop("tasks_cpu")
+    split.pop("tasks_cpu", None)
+    return Run(wall, cpu, split)
 
 
 def _key(name: str) -> str:
@@ -257,7 +296,10 @@ def main(argv: list[str] | None = None) -> int:
         engines = [("", None)] + ([] if args.no_baseline else [(", Dask defaults", DASK_DEFAULTS)])
         dask_contenders = {f"dask {n} worker{'s' if n > 1 else ''}{suffix}": (n, engine)
                            for suffix, engine in engines for n in sorted({1, args.workers})}
-        names = ["sequential", *dask_contenders]
+        processes = f"{args.workers} processes, no Dask"
+        names = ["sequential", *([processes] if args.workers > 1 else []), *dask_contenders]
+        # the no-Dask processes forked now, before any Dask cluster's threads exist in this process
+        pool = multiprocessing.get_context("fork").Pool(args.workers) if args.workers > 1 else None
         times: dict[tuple[str, str], list[Run]] = {}
         startup: dict[str, list[float]] = {name: [] for name in dask_contenders}
         closing: dict[str, list[float]] = {name: [] for name in dask_contenders}
@@ -269,10 +311,11 @@ def main(argv: list[str] | None = None) -> int:
                     # every run as a fresh process would: its config and scenarios loaded again (a Dask run's
                     # new workers do too), the imports kept (the Dask contenders' are in their start-up)
                     cache.clear()
-                    if name == "sequential":
+                    if name in ("sequential", processes):
+                        runner = sequential_runner() if name == "sequential" else _processes_runner(pool, args.workers)
                         times.setdefault((workload, name), []).append(
-                            _timed(lambda rec: run_workload(_recording(sequential_runner(), rec), out), None,
-                                   records))
+                            _timed(lambda rec: run_workload(_recording(runner, rec), out), None, records,
+                                   forked=name == processes))
                         continue
                     # a cluster per run, closed before the next contender runs: an idle cluster's scheduler,
                     # nannies and workers still take CPU, and on 2 cores that is CPU the running one lacks
@@ -293,6 +336,8 @@ def main(argv: list[str] | None = None) -> int:
                             figures["worker_peak_rss_mib"] = sorted(client.run(_worker_peak_rss_mib).values())
                             t0 = time.perf_counter()
                     closing[name].append(time.perf_counter() - t0)
+        if pool is not None:
+            pool.terminate()
         contenders = names
         clusters = dask_contenders
 
@@ -356,6 +401,12 @@ def main(argv: list[str] | None = None) -> int:
             print(line)
             print(f"    goal {args.workers} workers / 1 worker >= {GOAL_SCALING}x: {_verdict(met_scaling)}; "
                   f"goal 1 worker vs sequential <= +{GOAL_OVERHEAD:.0%}: {_verdict(met_overhead)}")
+        if processes in med:
+            ceiling = med["sequential"]["wall"] / med[processes]["wall"]
+            figures[f"{workload}_processes_scaling"] = ceiling
+            print(f"  {processes} / sequential (this machine's own ceiling for the work, the same summary): "
+                  f"{ceiling:.2f}x; {scaled} / 1 worker reaches "
+                  f"{med['dask 1 worker']['wall'] / med[scaled]['wall'] / ceiling:.0%} of it")
         if not args.no_baseline:
             new, old = med[scaled], med[f"{scaled}, Dask defaults"]
             print(f"  {scaled}, the runner's settings against Dask defaults: wall {old['wall'] / new['wall']:.2f}x, "
