@@ -370,14 +370,20 @@ def main(argv: list[str] | None = None) -> int:
               " and one task's mean wall and thread CPU [ms]:")
         print(f"  {'contender':<29} " + " ".join(f"{h:>11}" for _, h in WALL_CLASSES)
               + f" {'task wall':>10} {'task CPU':>9}")
+        splits: dict[str, dict[str, float]] = {}
         for name in contenders:
             runs = times[(workload, name)]
-            split = {k: statistics.median(x.split[k] for x in runs) for k in runs[0].split}
+            split = splits[name] = {k: statistics.median(x.split[k] for x in runs) for k in runs[0].split}
             print(f"  {name:<29} " + " ".join(f"{split[k]:>11.2f}" for k, _ in WALL_CLASSES)
                   + f" {split['task_wall'] * 1000:>10.0f} {split['task_cpu'] * 1000:>9.0f}")
             figures.update({f"{workload}_{_key(name)}_wall_{k}_s": v for k, v in split.items()})
         print("  (to 1st task: the client's preparation and the dispatch; tail: the last task's end after the first "
               "worker ran out of work; after last: the result's way back and the summary files and PNG)")
+        one, seq = splits["dask 1 worker"], splits["sequential"]
+        print("  dask 1 worker against sequential, per task [ms]: "
+              + ", ".join(f"{h} {(one[k] - seq[k]) / n_tasks * 1000:+.0f}" for k, h in WALL_CLASSES)
+              + f"; one task's wall {(one['task_wall'] - seq['task_wall']) * 1000:+.0f}, "
+              f"CPU {(one['task_cpu'] - seq['task_cpu']) * 1000:+.0f}")
         for suffix, _ in engines:
             one, many = f"dask 1 worker{suffix}", f"{scaled}{suffix}"
             scaling = med[one]["wall"] / med[many]["wall"]
