@@ -103,6 +103,11 @@ class TuneConf:
         0.002, "[km/h]",
         "speed RMSEs closer than this are equal for the cost, so pedal switches and jerk decide",
         minimum=0.0)
+    search_on_harder_twin: bool = param(
+        True, "[-]",
+        "the search (and every move's checks) runs on the harder perturbed twin instead of the twin itself: the "
+        "goals are to hold on every perturbed twin, and the harder one binds; the before/after table is the twin's "
+        "(no effect without standard errors in the twin)")
     perturbation_sigmas: float = param(
         2.0, "[-]",
         "the robustness twins move the identified keys by this many standard errors", minimum=0.0)

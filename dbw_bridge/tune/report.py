@@ -181,6 +181,11 @@ def format_result(result: TuneResult, header: Sequence[str] = ()) -> str:
     lines.append(f"search: {len(result.rounds)} round(s), {result.evaluations} bench runs; cost on the search's "
                  f"cycles (first {result.conf.search_duration_s:g} s): start {_cost_line(result.start_cost)}; "
                  f"tuned {_cost_line(result.best_cost)}")
+    if result.searched_on != "the twin":
+        lines.append(f"  the search and its checks ran on the perturbed twin {result.searched_on} "
+                     "(tune.search_on_harder_twin)")
+    for kind, w in result.work.items():
+        lines.append(f"  {kind}: {w['runs']:.0f} runs, {w['sim_s']:.0f} s simulated")
     for r in result.rounds:
         lines.append(f"  round {r.index}: step x{r.step:.3g}, {len(r.tried)} candidates, "
                      f"{'improved' if r.improved else 'no improvement'}: {_cost_line(r.best_cost)}")
@@ -221,6 +226,8 @@ def result_json(result: TuneResult, inputs: Mapping[str, Any]) -> dict[str, Any]
         "checks_before": runs(result.checks_before), "checks_after": runs(result.checks_after),
         "rounds": [dataclasses.asdict(r) for r in result.rounds],
         "bench_runs": result.evaluations,
+        "searched_on": result.searched_on,
+        "work": {kind: {"runs": w["runs"], "sim_s": w["sim_s"]} for kind, w in result.work.items()},
         "passed": result.passed,
     })
 

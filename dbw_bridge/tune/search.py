@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -126,6 +127,10 @@ class TuneResult:
     checks_after: dict[str, dict[str, Any]] = field(default_factory=dict)  #: scenario -> metrics, the tuned values
     #: (the table's last row, control.vehicle_max_speed) [m/s] when the table stops short of it, else None
     table_short: tuple[float, float] | None = None
+    #: runs, simulated seconds and wall seconds of each kind of run (:meth:`Evaluator.kind`)
+    work: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: the twin the search ran on: "the twin", or a perturbed twin's name
+    searched_on: str = "the twin"
 
     def new_check_failures(self, runs: Mapping[str, Mapping[str, Any] | None]) -> list[str]:
         """The checks of the check scenarios ``runs`` fail that the start passes on the twin."""
@@ -165,7 +170,8 @@ class Evaluator:
     """Candidates -> costs, through the runner, remembering every candidate already run."""
 
     def __init__(self, run: Runner, base: RunTask, base_control: Any, cycles: Sequence[Cycle], conf: TuneConf,
-                 start_of_profile: float, progress: Any = None, checks: Sequence[Check] = ()) -> None:
+                 start_of_profile: float, progress: Any = None, checks: Sequence[Check] = (),
+                 twins: Sequence[tuple[str, tuple[tuple[str, float], ...]]] = ()) -> None:
         self.run = run
         self.base = base
         self.base_control = base_control
@@ -186,6 +192,13 @@ class Evaluator:
         self.allowed_failures: set[str] | None = None
         self.runs = 0
         self.interrupted = False
+        #: every task run so far, by task: its metrics (a task is never run twice)
+        self.results: dict[RunTask, dict[str, Any] | None] = {}
+        #: the runs, simulated seconds and wall seconds of each kind of task (:meth:`kind`)
+        self.work: dict[str, dict[str, float]] = {}
+        self.cycle_seconds: dict[str | None, float] = {c.path: c.seconds for c in self.cycles}
+        #: the perturbed twins of the robustness check: (name, VehicleParams changes)
+        self.twins: list[tuple[str, tuple[tuple[str, float], ...]]] = list(twins)
 
     def refused(self, values: Values) -> str | None:
         """Why the controller refuses ``values`` (None: it takes them)."""
@@ -196,8 +209,9 @@ class Evaluator:
         return None
 
     def tasks(self, values: Values, whole: bool, plot: bool = False,
-              vehicle: tuple[tuple[str, float], ...] = ()) -> list[RunTask]:
-        """One task per cycle for the candidate ``values``."""
+              vehicle: tuple[tuple[str, float], ...] | None = None) -> list[RunTask]:
+        """One task per cycle for the candidate ``values`` (on ``vehicle``; None: the twin the search runs on)."""
+        vehicle = self.base.vehicle if vehicle is None else vehicle
         out = []
         for c in self.cycles:
             duration = None
@@ -207,8 +221,10 @@ class Evaluator:
                                            control=tuple(sorted(values.items()))))
         return out
 
-    def check_tasks(self, values: Values, vehicle: tuple[tuple[str, float], ...] = ()) -> list[RunTask]:
-        """One task per check scenario (whole, its own profile) for the candidate ``values``."""
+    def check_tasks(self, values: Values, vehicle: tuple[tuple[str, float], ...] | None = None) -> list[RunTask]:
+        """One task per check scenario (whole, its own profile) for the candidate ``values`` (``vehicle`` as in
+        :meth:`tasks`)."""
+        vehicle = self.base.vehicle if vehicle is None else vehicle
         return [dataclasses.replace(self.base, scenario=c.path, cycle=None, duration=None, vehicle=vehicle,
                                     control=tuple(sorted(values.items()))) for c in self.checks]
 
@@ -245,21 +261,97 @@ class Evaluator:
         return sorted(failures - self.allowed_failures)
 
     def execute(self, tasks: Sequence[RunTask], name: str) -> list[dict[str, Any] | None]:
-        """Run ``tasks``; each one's metrics, or None when it crashed (a one-line error logged)."""
-        if not tasks:
-            return []
-        outcome = self.run(run_task, list(tasks), name, self.progress)
-        self.runs += len(tasks)
-        if outcome.interrupted:
-            self.interrupted = True
-            raise KeyboardInterrupt
-        results: list[dict[str, Any] | None] = []
-        for task, o in zip(tasks, outcome.outcomes):
-            value = o.value if o.error is None else {"error": o.error}
-            if value.get("error"):
-                log.warning("run %s: %s", task.cycle or "scenario profile", value["error"])
-            results.append(value)
-        return results
+        """Run ``tasks``; each one's metrics, or None when it crashed (a one-line error logged).
+
+        A task already run (:meth:`prefetch`, or an earlier call) is not run again: every result is kept by its
+        task. The tasks that run are submitted longest first, so the last short ones fill the other workers
+        while a whole cycle finishes.
+        """
+        missing: list[RunTask] = []
+        for task in tasks:
+            if task not in self.results and task not in missing:
+                missing.append(task)
+        if missing:
+            missing.sort(key=self.length, reverse=True)
+            started = time.perf_counter()
+            outcome = self.run(run_task, list(missing), name, self.progress)
+            self.runs += len(missing)
+            self.note_work(missing, time.perf_counter() - started)
+            if outcome.interrupted:
+                self.interrupted = True
+                raise KeyboardInterrupt
+            for task, o in zip(missing, outcome.outcomes):
+                value = o.value if o.error is None else {"error": o.error}
+                if value.get("error"):
+                    log.warning("run %s: %s", task.cycle or "scenario profile", value["error"])
+                self.results[task] = value
+        return [self.results[task] for task in tasks]
+
+    def length(self, task: RunTask) -> float:
+        """A task's simulated seconds (expected; a check scenario: the search's duration)."""
+        if task.duration is not None:
+            return task.duration
+        if task.scenario != self.base.scenario:
+            return self.conf.search_duration_s
+        return self.cycle_seconds.get(task.cycle, self.conf.search_duration_s)
+
+    def kind(self, task: RunTask) -> str:
+        """Which part of the work a task is (:attr:`work`): the search's shortened cycles (the candidates'
+        runs, which never ask for plot samples), the cost's cycles whole, the check scenarios; on a perturbed
+        twin or the twin itself."""
+        if task.scenario != self.base.scenario:
+            kind = "check scenarios"
+        elif not task.plot:
+            kind = "search (shortened cycles)"
+        else:
+            kind = "whole cycles"
+        return kind + (", perturbed twin" if task.vehicle else "")
+
+    def note_work(self, tasks: Sequence[RunTask], wall_s: float) -> None:
+        """Count ``tasks`` into :attr:`work` (runs and simulated seconds by kind; the call's wall time shared out
+        by simulated seconds)."""
+        total = sum(self.length(t) for t in tasks) or 1.0
+        for task in tasks:
+            row = self.work.setdefault(self.kind(task), {"runs": 0, "sim_s": 0.0, "wall_s": 0.0})
+            row["runs"] += 1
+            row["sim_s"] += self.length(task)
+            row["wall_s"] += wall_s * self.length(task) / total
+
+    def guard_tasks(self, values: Values) -> list[RunTask]:
+        """The runs :meth:`guard` needs for ``values``."""
+        out = self.check_tasks(values) if self.checks else []
+        if self.conf.check_whole_cycles:
+            out += self.tasks(values, whole=True, plot=True)
+        return out
+
+    def final_tasks(self, start: Values, best: Values) -> list[RunTask]:
+        """The runs of the before/after table and the robustness check (:func:`tune`): the cycles whole and the
+        check scenarios of ``start`` and ``best`` on the twin itself, then of ``best`` on each perturbed twin."""
+        out: list[RunTask] = []
+        for values in (start, best):
+            out += self.tasks(values, whole=True, plot=True, vehicle=())
+        for values in (start, best):
+            out += self.check_tasks(values, vehicle=())
+        for _, changes in self.twins:
+            out += self.tasks(best, whole=True, plot=True, vehicle=changes) + self.check_tasks(best, vehicle=changes)
+        return out
+
+    def prefetch(self, guard: Values | None, candidates: Sequence[Values] = (),
+                 final: tuple[Values, Values] | None = None) -> None:
+        """Run ahead, in one batch: the guard's runs of ``guard``, the search runs of ``candidates`` (the next
+        round's, should the guard take the move) and the :meth:`final_tasks` of ``final`` ((start, best)).
+
+        The search waits for the guard's whole cycles anyway; the next round's candidates keep the other worker
+        busy meanwhile. Nothing it runs changes a result (a run is a function of its task); a prefetched run
+        the search does not use (the guard refused the move) is only time lost.
+        """
+        tasks = self.guard_tasks(guard) if guard is not None else []
+        for values in candidates:
+            if self.refused(values) is None:
+                tasks += self.tasks(values, whole=False)
+        if final is not None:
+            tasks += self.final_tasks(*final)
+        self.execute(tasks, "tune-ahead")
 
     def limit_switches_to(self, values: Values) -> None:
         """Take the pedal-switch limit of each cycle from the runs of ``values`` where they are above the goal.
@@ -297,10 +389,23 @@ class Evaluator:
         return [self.cost(values) for values in candidates]
 
 
+def moves_from(best: Values, conf: TuneConf, step: float) -> list[tuple[str, Any, Values]]:
+    """A round's candidates from ``best``: every key one ``step`` up and down, in key order."""
+    return [(key, value, {**best, key: value}) for key in conf.keys for value in neighbours(key, best[key], step)]
+
+
 def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambda text: None
            ) -> tuple[Values, Cost, Cost, list[Round]]:
-    """The coordinate search from ``start`` (see the module docstring): (best, start's cost, best's cost, rounds)."""
+    """The coordinate search from ``start`` (see the module docstring): (best, start's cost, best's cost, rounds).
+
+    Before each guard the evaluator runs ahead (:meth:`Evaluator.prefetch`): the guard's runs together with
+    the next round's candidates from the move (or, in the last round, the final runs with it as the best),
+    which the search needs next whenever the guard takes the move. The moves taken are the same either way.
+    """
     best = dict(start)
+    step = conf.step_factor
+    evaluator.prefetch(best, [best] + ([m[2] for m in moves_from(best, conf, step)] if conf.rounds else []),
+                       None if conf.rounds else (start, best))
     evaluator.costs([best])
     evaluator.limit_switches_to(best)
     start_cost = best_cost = evaluator.cost(best)
@@ -308,13 +413,9 @@ def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambd
     allowed = sorted(getattr(evaluator, "allowed_failures", None) or ())
     say(f"start: {best_cost.describe()}" + (f"; it already fails {', '.join(allowed)} (a move may too)" if allowed
                                            else ""))
-    step = conf.step_factor
     rounds: list[Round] = []
     for index in range(conf.rounds):
-        moves: list[tuple[str, Any, Values]] = []
-        for key in conf.keys:
-            for value in neighbours(key, best[key], step):
-                moves.append((key, value, {**best, key: value}))
+        moves = moves_from(best, conf, step)
         record = Round(index + 1, step)
         costs = evaluator.costs([m[2] for m in moves])
         record.tried = [{"key": k, "value": v, "cost": c} for (k, v, _), c in zip(moves, costs)]
@@ -332,7 +433,10 @@ def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambd
             record.tried.append({"key": "+".join(first), "value": None, "cost": combined_cost})
             if combined_cost < order[0][0]:
                 order.insert(0, (combined_cost, "+".join(first), None, combined))
+        last = index + 1 == conf.rounds
         for new_cost, key, value, new in order:
+            evaluator.prefetch(new, [] if last else [m[2] for m in moves_from(new, conf, step)],
+                               (start, new) if last else None)
             failed = evaluator.guard(new)
             if failed:
                 record.guarded.append({"key": key, "value": value, "failed": failed})
@@ -423,39 +527,30 @@ def tune(vehicle_file: str | Path, config_path: str | Path, conf: TuneConf, run:
     cycles = cycle_list(conf)
     checks = check_list(conf)
     start = {key: get_key(base_config.control, key) for key in conf.keys}
+    twins = perturbed_twins(twin.params, twin.uncertainty, conf.perturbation_sigmas)
+    # the search on the harder corner: the goals are to hold on every perturbed twin, and the harder one
+    # binds (it is first)
+    search_vehicle = twins[0][1] if twins and conf.search_on_harder_twin else ()
     base = RunTask(str(scenario_path), None, None, str(Path(base_config.source).resolve()),
-                   str(Path(vehicle_file).resolve()))
+                   str(Path(vehicle_file).resolve()), vehicle=search_vehicle)
     evaluator = Evaluator(run, base, base_config.control, cycles, conf, base_scenario.start_of_profile, progress,
-                          checks)
+                          checks, twins)
     say(f"tuning {len(conf.keys)} keys on {twin.name}, cycles {', '.join(c.name for c in cycles)} "
         f"(the search runs the first {conf.search_duration_s:g} s of each), {conf.rounds} round(s)"
-        + (f"; every move checked on {', '.join(c.name for c in checks)}" if checks else ""))
+        + (f"; every move checked on {', '.join(c.name for c in checks)}" if checks else "")
+        + (f"; the search runs on the perturbed twin {twins[0][0]}" if search_vehicle else ""))
     best, start_cost, best_cost, rounds = search(start, evaluator, conf, say)
 
-    twins = perturbed_twins(twin.params, twin.uncertainty, conf.perturbation_sigmas)
-    # before and after on the whole cycles: already run by the guard when it checks them, else run here
-    final: list[RunTask] = []
-    for values in (start, best):
-        if tuple(sorted(values.items())) not in evaluator.whole and (values is start or best != start):
-            final += evaluator.tasks(values, whole=True, plot=True)
-    whole = len(final)
-    for _, changes in twins:
-        final += evaluator.tasks(best, whole=True, vehicle=changes) + evaluator.check_tasks(best, vehicle=changes)
-    say(f"checking: before and after on the whole cycles, and on {len(twins)} perturbed twins ({len(final)} runs)")
+    say(f"checking: before and after on the whole cycles, and on {len(twins)} perturbed twins")
+    final = evaluator.final_tasks(start, best)
     results = evaluator.execute(final, "tune-check")
     n, k = len(cycles), len(checks)
-    at = 0
-    for values in (start, best):
-        key = tuple(sorted(values.items()))
-        if key not in evaluator.whole:
-            evaluator.whole[key] = results[at:at + n]
-            at += n
     names = [c.name for c in cycles]
     check_names = [c.name for c in checks]
-    before = dict(zip(names, evaluator.whole_runs(start)))
-    after = dict(zip(names, evaluator.whole_runs(best)))
-    results = results[whole:]
-    checks_before, checks_after = (evaluator.check_runs(start), evaluator.check_runs(best)) if checks else ({}, {})
+    before, after = dict(zip(names, results[:n])), dict(zip(names, results[n:2 * n]))
+    checks_before = dict(zip(check_names, results[2 * n:2 * n + k]))
+    checks_after = dict(zip(check_names, results[2 * n + k:2 * n + 2 * k]))
+    results = results[2 * n + 2 * k:]
     robustness = []
     for j, (name, changes) in enumerate(twins):
         at = j * (n + k)
@@ -464,7 +559,12 @@ def tune(vehicle_file: str | Path, config_path: str | Path, conf: TuneConf, run:
         robustness.append({"name": name, "changes": dict(changes), "runs": runs,
                            "misses": {c: goal_misses(m, conf) for c, m in runs.items()}, "checks": check_runs,
                            "check_failures": sorted(check_failures(check_runs) - check_failures(checks_before))})
+    say(f"work: {evaluator.runs} bench runs; " + "; ".join(
+        f"{kind} {w['runs']:.0f} runs, {w['sim_s']:.0f} s simulated, about {w['wall_s']:.0f} s wall"
+        for kind, w in evaluator.work.items()))
     return TuneResult(conf, cycles, start, best, start_cost, best_cost, rounds, evaluator.runs,
                       before, after, robustness, checks=checks, checks_before=checks_before,
-                      checks_after=checks_after, table_short=table_short)
+                      checks_after=checks_after, table_short=table_short,
+                      work={kind: dict(w) for kind, w in evaluator.work.items()},
+                      searched_on=twins[0][0] if search_vehicle else "the twin")
 

@@ -77,6 +77,9 @@ class FakeEvaluator:
     def limit_switches_to(self, values):
         pass
 
+    def prefetch(self, guard, candidates=(), final=None):
+        pass
+
     def guard(self, values):
         self.guard_calls.append(dict(values))
         return self.guarded(values)
