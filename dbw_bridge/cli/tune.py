@@ -108,7 +108,7 @@ def _runner(args: argparse.Namespace) -> Iterator[Any]:
 
     jobs = None if args.jobs is None else int(args.jobs)
     if args.scheduler is None and (jobs == 1 or (jobs is None and available_cores() == 1)):
-        yield sequential_runner(), "in this process"
+        yield sequential_runner(), "in this process", 1
         return
     try:
         from dbw_bridge.fleet.engine import require_distributed
@@ -119,12 +119,14 @@ def _runner(args: argparse.Namespace) -> Iterator[Any]:
             raise
         log.warning("the 'fleet' extra is not installed: the bench runs go one after the other in this process "
                     "(pip install 'dbw-bridge[fleet]' for --jobs)")
-        yield sequential_runner(), "in this process (no 'fleet' extra)"
+        yield sequential_runner(), "in this process (no 'fleet' extra)", 1
         return
     with open_client(jobs, args.scheduler) as client:
         where = f"on the Dask scheduler {args.scheduler}" if args.scheduler else \
             f"on {jobs or available_cores()} local Dask workers (127.0.0.1)"
-        yield dask_runner(client), where
+        from dbw_bridge.fleet.engine import total_threads
+
+        yield dask_runner(client), where, total_threads(client)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -151,9 +153,9 @@ def _run(args: argparse.Namespace) -> int:
     if logging.getLogger().getEffectiveLevel() > logging.DEBUG:
         bench_log.setLevel(logging.WARNING)  # a line per bench run is noise here (the rounds are reported)
     try:
-        with _runner(args) as (run, where):
+        with _runner(args) as (run, where, workers):
             say(f"tune: bench runs {where}")
-            result = tune(vehicle_path, config_path, conf, run, say=say, progress=progress)
+            result = tune(vehicle_path, config_path, conf, run, say=say, progress=progress, workers=workers)
     finally:
         bench_log.setLevel(level)
         if progress is not None:

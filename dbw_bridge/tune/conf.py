@@ -103,6 +103,14 @@ class TuneConf:
         0.002, "[km/h]",
         "speed RMSEs closer than this are equal for the cost, so pedal switches and jerk decide",
         minimum=0.0)
+    early_stop: bool = param(
+        True, "[-]",
+        "the search stops after a round whose best meets every goal on the cost's cycles whole (on the twin it "
+        "runs on) with early_stop_margin to spare; false: it runs every round")
+    early_stop_margin: float = param(
+        0.05, "[-]",
+        "the fraction of the RMSE and pedal-switch goals to spare for early_stop (0.05: RMSE <= 0.2375 km/h, "
+        "<= 5.7 switches/min)", minimum=0.0, maximum=0.9)
     search_on_harder_twin: bool = param(
         True, "[-]",
         "the search (and every move's checks) runs on the harder perturbed twin instead of the twin itself: the "

@@ -104,6 +104,8 @@ class Round:
     improved: bool = False
     #: candidates that improved the cost but failed a check scenario: {key, value, failed}
     guarded: list[dict[str, Any]] = field(default_factory=list)
+    #: the search stopped after this round: the goals were met with the margin to spare
+    stopped: bool = False
 
 
 @dataclass
@@ -171,7 +173,7 @@ class Evaluator:
 
     def __init__(self, run: Runner, base: RunTask, base_control: Any, cycles: Sequence[Cycle], conf: TuneConf,
                  start_of_profile: float, progress: Any = None, checks: Sequence[Check] = (),
-                 twins: Sequence[tuple[str, tuple[tuple[str, float], ...]]] = ()) -> None:
+                 twins: Sequence[tuple[str, tuple[tuple[str, float], ...]]] = (), workers: int = 2) -> None:
         self.run = run
         self.base = base
         self.base_control = base_control
@@ -199,6 +201,8 @@ class Evaluator:
         self.cycle_seconds: dict[str | None, float] = {c.path: c.seconds for c in self.cycles}
         #: the perturbed twins of the robustness check: (name, VehicleParams changes)
         self.twins: list[tuple[str, tuple[tuple[str, float], ...]]] = list(twins)
+        #: the runner's workers: how many candidates :meth:`prefetch` runs beside the guard's runs
+        self.workers = max(1, workers)
 
     def refused(self, values: Values) -> str | None:
         """Why the controller refuses ``values`` (None: it takes them)."""
@@ -338,20 +342,43 @@ class Evaluator:
 
     def prefetch(self, guard: Values | None, candidates: Sequence[Values] = (),
                  final: tuple[Values, Values] | None = None) -> None:
-        """Run ahead, in one batch: the guard's runs of ``guard``, the search runs of ``candidates`` (the next
-        round's, should the guard take the move) and the :meth:`final_tasks` of ``final`` ((start, best)).
+        """Run ahead, in one batch: the guard's runs of ``guard``, as many of ``candidates`` (the next round's,
+        should the guard take the move) as fill the other workers while the guard's longest run finishes, and
+        the :meth:`final_tasks` of ``final`` ((start, best)).
 
-        The search waits for the guard's whole cycles anyway; the next round's candidates keep the other worker
-        busy meanwhile. Nothing it runs changes a result (a run is a function of its task); a prefetched run
-        the search does not use (the guard refused the move) is only time lost.
+        The search waits for the guard's whole cycles anyway (one UDDS whole is as long as 3-4 candidates);
+        the candidates keep the other workers busy meanwhile, and no more of them run than that, so a move
+        the guard refuses, or a search that stops there, loses little. Nothing it runs changes a result (a
+        run is a function of its task).
         """
         tasks = self.guard_tasks(guard) if guard is not None else []
-        for values in candidates:
-            if self.refused(values) is None:
-                tasks += self.tasks(values, whole=False)
+        tasks = [t for t in tasks if t not in self.results]
         if final is not None:
             tasks += self.final_tasks(*final)
+        lengths = sorted((self.length(t) for t in tasks), reverse=True)
+        # what the other workers can run while the longest guard run goes on
+        gap = (self.workers - 1) * lengths[0] - sum(lengths[1:]) if lengths else 0.0
+        for values in candidates:
+            if gap <= 0:
+                break
+            key = tuple(sorted(values.items()))
+            if key in self.known or self.refused(values) is not None:
+                continue
+            more = self.tasks(values, whole=False)
+            tasks += more
+            gap -= sum(self.length(t) for t in more)
         self.execute(tasks, "tune-ahead")
+
+    def meets_with_margin(self, values: Values) -> bool:
+        """Whether ``values`` meets every goal on the cost's cycles whole (on the twin the search runs on) with
+        :attr:`TuneConf.early_stop_margin` to spare, and its check scenarios fail nothing the start passes
+        (:meth:`guard` ran both)."""
+        margin = self.conf.early_stop_margin
+        if not self.conf.early_stop or not self.conf.check_whole_cycles:
+            return False
+        tight = dataclasses.replace(self.conf, rmse_kmh_max=self.conf.rmse_kmh_max * (1.0 - margin),
+                                    switches_per_min_max=self.conf.switches_per_min_max * (1.0 - margin))
+        return not any(goal_misses(m, tight) for m in self.whole_runs(values)) and not self.guard(values)
 
     def limit_switches_to(self, values: Values) -> None:
         """Take the pedal-switch limit of each cycle from the runs of ``values`` where they are above the goal.
@@ -404,9 +431,9 @@ def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambd
     """
     best = dict(start)
     step = conf.step_factor
-    evaluator.prefetch(best, [best] + ([m[2] for m in moves_from(best, conf, step)] if conf.rounds else []),
-                       None if conf.rounds else (start, best))
     evaluator.costs([best])
+    evaluator.prefetch(best, [m[2] for m in moves_from(best, conf, step)] if conf.rounds else [],
+                       None if conf.rounds else (start, best))
     evaluator.limit_switches_to(best)
     start_cost = best_cost = evaluator.cost(best)
     evaluator.guard(best)  # the start's: what every move is compared with
@@ -452,6 +479,11 @@ def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambd
         changed = ", ".join(f"{k} {start[k]}->{v}" for k, v in best.items() if start[k] != v) or "none"
         say(f"round {index + 1}/{conf.rounds} (step x{record.step:.3g}, {len(moves)} candidates): "
             f"{best_cost.describe()}; changed: {changed}")
+        if record.improved and not last and evaluator.meets_with_margin(best):
+            record.stopped = True
+            say(f"stopped after round {index + 1}: the goals are met on the cycles whole with "
+                f"{conf.early_stop_margin:.0%} to spare (tune.early_stop)")
+            break
     return best, start_cost, best_cost, rounds
 
 
@@ -506,8 +538,10 @@ def check_list(conf: TuneConf) -> list[Check]:
 
 
 def tune(vehicle_file: str | Path, config_path: str | Path, conf: TuneConf, run: Runner,
-         say: Say = lambda text: None, progress: Any = None, scenario: str | Path | None = None) -> TuneResult:
-    """Tune the controller of ``config_path`` on the twin ``vehicle_file`` (see the module docstring).
+         say: Say = lambda text: None, progress: Any = None, scenario: str | Path | None = None,
+         workers: int = 2) -> TuneResult:
+    """Tune the controller of ``config_path`` on the twin ``vehicle_file`` (see the module docstring);
+    ``workers``: the runner's (how far the search runs ahead, :meth:`Evaluator.prefetch`).
 
     :raises ConfigError: a bad twin, config, scenario or cycle (before anything runs).
     :raises KeyboardInterrupt: interrupted (the runner cancelled the unfinished runs).
@@ -534,7 +568,7 @@ def tune(vehicle_file: str | Path, config_path: str | Path, conf: TuneConf, run:
     base = RunTask(str(scenario_path), None, None, str(Path(base_config.source).resolve()),
                    str(Path(vehicle_file).resolve()), vehicle=search_vehicle)
     evaluator = Evaluator(run, base, base_config.control, cycles, conf, base_scenario.start_of_profile, progress,
-                          checks, twins)
+                          checks, twins, workers)
     say(f"tuning {len(conf.keys)} keys on {twin.name}, cycles {', '.join(c.name for c in cycles)} "
         f"(the search runs the first {conf.search_duration_s:g} s of each), {conf.rounds} round(s)"
         + (f"; every move checked on {', '.join(c.name for c in checks)}" if checks else "")

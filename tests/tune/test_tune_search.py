@@ -69,10 +69,14 @@ def test_tune_conf_refuses_unknown_and_repeated_keys():
 class FakeEvaluator:
     """A cost with a known optimum at kp = 3.0, max_jerk = 8.0 (and a refused region), counting calls."""
 
-    def __init__(self, guarded=lambda values: []) -> None:
+    def __init__(self, guarded=lambda values: [], good_enough=lambda values: False) -> None:
         self.calls: list[dict] = []
         self.guarded = guarded
         self.guard_calls: list[dict] = []
+        self.good_enough = good_enough
+
+    def meets_with_margin(self, values):
+        return self.good_enough(values)
 
     def limit_switches_to(self, values):
         pass
@@ -211,3 +215,63 @@ def test_a_move_that_misses_a_goal_on_a_whole_cycle_the_start_meets_is_refused_a
                     0.0)
     assert off.guard({"pedal_switch_band": 0.15}) == [] and off.guard({"pedal_switch_band": 0.08}) == []
     assert len(calls) == 3  # nothing run without check scenarios and whole-cycle checks
+
+
+def test_the_search_stops_after_a_round_whose_best_meets_the_goals_with_margin():
+    conf = TuneConf(keys=("high_speed_pid_conf.kp", "max_jerk"), rounds=6, step_factor=2.0)
+    fake = FakeEvaluator(good_enough=lambda values: values["high_speed_pid_conf.kp"] >= 1.5)
+    best, start_cost, best_cost, rounds = search({"high_speed_pid_conf.kp": 0.75, "max_jerk": 2.0}, fake, conf)
+    assert len(rounds) == 1 and rounds[0].stopped and best == {"high_speed_pid_conf.kp": 1.5, "max_jerk": 4.0}
+
+
+def _goal_runs(rmse, switches):
+    return {"error": None, "speed_rmse_kmh": rmse, "band_violation_s": 0.0, "overlap_cycles": 0,
+            "pedal_switches_per_min": switches}
+
+
+def test_meeting_the_goals_with_margin_is_judged_on_the_whole_cycles():
+    from dbw_bridge.tune.runs import RunTask
+    from dbw_bridge.tune.search import Cycle, Evaluator
+
+    def run(fn, tasks, name, progress=None):
+        return _TaskRun([_goal_runs(0.3 * dict(t.control)["pedal_switch_band"] / 0.15, 5.0) for t in tasks])
+
+    def evaluator(**conf):
+        return Evaluator(run, RunTask("s", None, None, "c", "v"), LonControllerConf(),
+                         [Cycle("udds", "u.csv", 1370.0)], TuneConf(keys=("pedal_switch_band",), **conf), 0.0)
+
+    ev = evaluator()
+    assert ev.guard({"pedal_switch_band": 0.15}) == []  # the start: RMSE 0.3, missed
+    assert not ev.meets_with_margin({"pedal_switch_band": 0.125})  # 0.25: met, without the 5 % margin
+    assert ev.meets_with_margin({"pedal_switch_band": 0.1})  # 0.2 km/h, 5 switches/min: with it
+    assert not evaluator(early_stop=False).meets_with_margin({"pedal_switch_band": 0.1})
+    assert not evaluator(early_stop_margin=0.2).meets_with_margin({"pedal_switch_band": 0.1})  # 5 > 4.8/min
+
+
+def test_running_ahead_fills_the_other_worker_while_the_whole_cycle_runs_and_never_runs_a_task_twice():
+    """The guard's runs go with as many next-round candidates as fit beside its longest run (a 1370 s
+    cycle whole against candidates of 200 s: 7 on the second worker, none with one worker), longest first;
+    what ran ahead is not run again."""
+    from dbw_bridge.tune.runs import RunTask
+    from dbw_bridge.tune.search import Cycle, Evaluator
+
+    batches = []
+
+    def run(fn, tasks, name, progress=None):
+        batches.append([(t.duration, dict(t.control)["pedal_switch_band"]) for t in tasks])
+        return _TaskRun([_goal_runs(0.2, 3.0) for _ in tasks])
+
+    candidates = [{"pedal_switch_band": round(0.06 + 0.01 * i, 3)} for i in range(10)]
+    for workers, ahead in ((2, 7), (1, 0)):
+        batches.clear()
+        ev = Evaluator(run, RunTask("s", None, None, "c", "v"), LonControllerConf(),
+                       [Cycle("udds", "u.csv", 1370.0)], TuneConf(keys=("pedal_switch_band",)), 0.0,
+                       workers=workers)
+        ev.prefetch({"pedal_switch_band": 0.15}, candidates)
+        assert batches[0][0] == (None, 0.15)  # the whole cycle first
+        assert [b for _, b in batches[0][1:]] == [c["pedal_switch_band"] for c in candidates[:ahead]]
+        assert all(d == 200.0 for d, _ in batches[0][1:])
+        ev.guard({"pedal_switch_band": 0.15})
+        ev.costs(candidates)
+        assert len(batches) == 2 and len(batches[1]) == 10 - ahead  # only what had not run
+        assert ev.runs == 11
