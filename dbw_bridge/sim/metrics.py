@@ -267,8 +267,11 @@ def stop_position_errors(target_t: Sequence[float], target_v: Sequence[float], a
     the first target sample). The target distance is the integral of the
     target speed over ``[t_go, t_stop]``. The vehicle's distance is the
     integral of its speed from ``t_go`` to its first standstill
-    (``|v| <= standstill_mps``) after it has moved in that leg, or to the next
-    leg's ``t_go`` if it does not stop before. Positions restart at every leg,
+    (``|v| <= standstill_mps``) after it has moved in that leg and covered
+    half the leg's target distance, or to the next leg's ``t_go`` if it does
+    not stop before. (The half: a car still running out the previous leg
+    when a short target stop ends stands still a moment into the new leg;
+    that is the previous stop, not this one.) Positions restart at every leg,
     so errors do not accumulate over a cycle.
     """
     tt, tv, at, av = _arr(target_t), _arr(target_v), _arr(actual_t), _arr(actual_v)
@@ -285,14 +288,18 @@ def stop_position_errors(target_t: Sequence[float], target_v: Sequence[float], a
         after = goes[goes >= s]
         t_next = tt[after[0]] if len(after) else at[-1]
         target_dist = _integral(tt, tv, t_go, t_stop)
-        leg = (at >= t_go) & (at <= t_next)
-        moved = leg & (np.abs(av) > standstill_mps)
+        leg = np.nonzero((at >= t_go) & (at <= t_next))[0]
+        ts, vs = at[leg], np.abs(av[leg])
+        moved = vs > standstill_mps
         if not moved.any():
             t_rest = t_next
         else:
-            first_move = np.argmax(moved)
-            still = leg & (np.arange(len(at)) > first_move) & (np.abs(av) <= standstill_mps)
-            t_rest = at[np.argmax(still)] if still.any() else t_next
+            # the distance covered from t_go at each sample of the leg
+            covered = _integral(at, av, t_go, ts[0]) + np.concatenate(
+                ([0.0], np.cumsum((vs[1:] + vs[:-1]) * np.diff(ts)) / 2))
+            still = ((np.arange(len(ts)) > np.argmax(moved)) & (vs <= standstill_mps)
+                     & (covered >= target_dist / 2))
+            t_rest = ts[np.argmax(still)] if still.any() else t_next
         errors.append(_integral(at, av, t_go, t_rest) - target_dist)
     return errors
 

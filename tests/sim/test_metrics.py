@@ -106,6 +106,25 @@ def test_stop_position_error_by_hand():
     assert never[0] == pytest.approx(2.5 + 10.0 * 4.5 - target)
 
 
+def test_a_run_out_of_the_previous_leg_is_not_the_next_legs_stop():
+    """A target stop of one sample (3.5 s) that the car, one sample behind, rolls through: at the next leg's
+    start it still runs out the previous one and stands still at 4 s, 2.5 m into the leg. That standstill is
+    not where it stopped for the next leg (20 m of target); it stops at 6.5 s (the UDDS's 2188.9 m
+    "error" of a tuned twin in session 5 was such a run-out taken as the stop)."""
+    tt = np.arange(0, 10.01, 0.5)
+    tv = np.zeros_like(tt)
+    tv[(tt >= 1.0) & (tt <= 3.0)] = 10.0
+    tv[(tt >= 4.0) & (tt <= 5.5)] = 10.0
+    av = np.concatenate(([0.0], tv[:-1]))  # the car: the target one sample (0.5 s) later
+    # leg 1 [0.5, 3.5]: target 2.5 + 20 + 2.5 = 25 m; the car has not stopped at the next go: 2.5 + 20 m
+    # leg 2 [3.5, 6.0]: target 2.5 + 15 + 2.5 = 20 m; the car from 3.5 s to its stop at 6.5 s: 2.5 + 2.5 + 15 + 2.5
+    assert stop_position_errors(tt, tv, tt, av) == [pytest.approx(-2.5), pytest.approx(2.5)]
+    # a car that falls short and stays there is measured where it stays (to the next leg or the data's end)
+    short = av.copy()
+    short[tt >= 5.0] = 0.0
+    assert stop_position_errors(tt, tv, tt, short)[1] == pytest.approx(2.5 + 2.5 + 2.5 - 20.0)
+
+
 def test_stop_errors_restart_at_every_leg():
     tt = np.arange(0, 10.01, 1.0)
     tv = np.array([0, 5, 5, 0, 0, 0, 5, 5, 0, 0, 0], dtype=float)
