@@ -19,6 +19,14 @@ no goal on the cost's cycles run whole that the start meets: the search's
 shortened cycles do not show every pedal switch of the whole ones. Those
 whole runs are the before/after table's, so they are not run twice.
 
+The search runs on the harder perturbed twin (:attr:`TuneConf.search_on_harder_twin`)
+when the twin has standard errors: the goals must hold on every perturbed twin.
+It stops early after a round whose best meets every goal on the whole cycles with
+:attr:`TuneConf.early_stop_margin` to spare. Every run is kept by its task and
+never run twice; the evaluator runs ahead (:meth:`Evaluator.prefetch`: the next
+round's first candidates beside the guard's whole cycles), which changes the
+time, never a result.
+
 Nothing depends on the order tasks finish in: candidates are built in key
 order, results are taken in that order and ties go to the first.
 """
@@ -192,12 +200,13 @@ class Evaluator:
         self.whole: dict[tuple[tuple[str, Any], ...], list[dict[str, Any] | None]] = {}
         #: the check scenarios' failures and the whole cycles' goal misses of the start (a move may not add to them)
         self.allowed_failures: set[str] | None = None
-        self.runs = 0
+        self.ran = 0  #: bench runs run (:attr:`runs`: those the search used)
         self.interrupted = False
         #: every task run so far, by task: its metrics (a task is never run twice)
         self.results: dict[RunTask, dict[str, Any] | None] = {}
-        #: the runs, simulated seconds and wall seconds of each kind of task (:meth:`kind`)
-        self.work: dict[str, dict[str, float]] = {}
+        #: every task the search used (an ordered set), and each run's share of its batch's wall seconds
+        self.used: dict[RunTask, None] = {}
+        self.wall: dict[RunTask, float] = {}
         self.cycle_seconds: dict[str | None, float] = {c.path: c.seconds for c in self.cycles}
         #: the perturbed twins of the robustness check: (name, VehicleParams changes)
         self.twins: list[tuple[str, tuple[tuple[str, float], ...]]] = list(twins)
@@ -264,12 +273,13 @@ class Evaluator:
             self.allowed_failures = failures
         return sorted(failures - self.allowed_failures)
 
-    def execute(self, tasks: Sequence[RunTask], name: str) -> list[dict[str, Any] | None]:
+    def execute(self, tasks: Sequence[RunTask], name: str, use: bool = True) -> list[dict[str, Any] | None]:
         """Run ``tasks``; each one's metrics, or None when it crashed (a one-line error logged).
 
         A task already run (:meth:`prefetch`, or an earlier call) is not run again: every result is kept by its
         task. The tasks that run are submitted longest first, so the last short ones fill the other workers
-        while a whole cycle finishes.
+        while a whole cycle finishes. ``use``: the search uses these results (:attr:`used`; the prefetch's
+        are used when a later call asks for them).
         """
         missing: list[RunTask] = []
         for task in tasks:
@@ -279,8 +289,11 @@ class Evaluator:
             missing.sort(key=self.length, reverse=True)
             started = time.perf_counter()
             outcome = self.run(run_task, list(missing), name, self.progress)
-            self.runs += len(missing)
-            self.note_work(missing, time.perf_counter() - started)
+            self.ran += len(missing)
+            total = sum(self.length(t) for t in missing) or 1.0
+            wall = time.perf_counter() - started
+            for task in missing:
+                self.wall[task] = wall * self.length(task) / total
             if outcome.interrupted:
                 self.interrupted = True
                 raise KeyboardInterrupt
@@ -289,7 +302,32 @@ class Evaluator:
                 if value.get("error"):
                     log.warning("run %s: %s", task.cycle or "scenario profile", value["error"])
                 self.results[task] = value
+        if use:
+            for task in tasks:
+                self.used.setdefault(task, None)
         return [self.results[task] for task in tasks]
+
+    @property
+    def runs(self) -> int:
+        """The bench runs the search used (the same whichever runner ran them, and however far ahead)."""
+        return len(self.used)
+
+    @property
+    def work(self) -> dict[str, dict[str, float]]:
+        """The runs the search used, by kind (:meth:`kind`): runs and simulated seconds (deterministic), and
+        the wall seconds of the batches they ran in, shared out by simulated seconds (not)."""
+        out: dict[str, dict[str, float]] = {}
+        for task in self.used:
+            row = out.setdefault(self.kind(task), {"runs": 0, "sim_s": 0.0, "wall_s": 0.0})
+            row["runs"] += 1
+            row["sim_s"] += self.length(task)
+            row["wall_s"] += self.wall.get(task, 0.0)
+        return out
+
+    def unused(self) -> tuple[int, float]:
+        """The runs made ahead that the search never asked for: (runs, wall seconds)."""
+        tasks = [t for t in self.results if t not in self.used]
+        return len(tasks), sum(self.wall.get(t, 0.0) for t in tasks)
 
     def length(self, task: RunTask) -> float:
         """A task's simulated seconds (expected; a check scenario: the search's duration)."""
@@ -310,16 +348,6 @@ class Evaluator:
         else:
             kind = "whole cycles"
         return kind + (", perturbed twin" if task.vehicle else "")
-
-    def note_work(self, tasks: Sequence[RunTask], wall_s: float) -> None:
-        """Count ``tasks`` into :attr:`work` (runs and simulated seconds by kind; the call's wall time shared out
-        by simulated seconds)."""
-        total = sum(self.length(t) for t in tasks) or 1.0
-        for task in tasks:
-            row = self.work.setdefault(self.kind(task), {"runs": 0, "sim_s": 0.0, "wall_s": 0.0})
-            row["runs"] += 1
-            row["sim_s"] += self.length(task)
-            row["wall_s"] += wall_s * self.length(task) / total
 
     def guard_tasks(self, values: Values) -> list[RunTask]:
         """The runs :meth:`guard` needs for ``values``."""
@@ -367,7 +395,7 @@ class Evaluator:
             more = self.tasks(values, whole=False)
             tasks += more
             gap -= sum(self.length(t) for t in more)
-        self.execute(tasks, "tune-ahead")
+        self.execute(tasks, "tune-ahead", use=False)
 
     def meets_with_margin(self, values: Values) -> bool:
         """Whether ``values`` meets every goal on the cost's cycles whole (on the twin the search runs on) with
@@ -593,12 +621,14 @@ def tune(vehicle_file: str | Path, config_path: str | Path, conf: TuneConf, run:
         robustness.append({"name": name, "changes": dict(changes), "runs": runs,
                            "misses": {c: goal_misses(m, conf) for c, m in runs.items()}, "checks": check_runs,
                            "check_failures": sorted(check_failures(check_runs) - check_failures(checks_before))})
-    say(f"work: {evaluator.runs} bench runs; " + "; ".join(
+    work = evaluator.work
+    unused, unused_wall = evaluator.unused()
+    say(f"work: {evaluator.runs} bench runs used; " + "; ".join(
         f"{kind} {w['runs']:.0f} runs, {w['sim_s']:.0f} s simulated, about {w['wall_s']:.0f} s wall"
-        for kind, w in evaluator.work.items()))
+        for kind, w in work.items()) + f"; run ahead and not used: {unused} runs, about {unused_wall:.0f} s wall")
     return TuneResult(conf, cycles, start, best, start_cost, best_cost, rounds, evaluator.runs,
                       before, after, robustness, checks=checks, checks_before=checks_before,
                       checks_after=checks_after, table_short=table_short,
-                      work={kind: dict(w) for kind, w in evaluator.work.items()},
+                      work={kind: {"runs": w["runs"], "sim_s": w["sim_s"]} for kind, w in work.items()},
                       searched_on=twins[0][0] if search_vehicle else "the twin")
 

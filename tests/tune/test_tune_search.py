@@ -274,4 +274,4 @@ def test_running_ahead_fills_the_other_worker_while_the_whole_cycle_runs_and_nev
         ev.guard({"pedal_switch_band": 0.15})
         ev.costs(candidates)
         assert len(batches) == 2 and len(batches[1]) == 10 - ahead  # only what had not run
-        assert ev.runs == 11
+        assert ev.runs == ev.ran == 11
