@@ -314,13 +314,15 @@ class Evaluator:
 
     @property
     def work(self) -> dict[str, dict[str, float]]:
-        """The runs the search used, by kind (:meth:`kind`): runs and simulated seconds (deterministic), and
-        the wall seconds of the batches they ran in, shared out by simulated seconds (not)."""
+        """The runs the search used, by kind (:meth:`kind`): runs and simulated seconds (each run's own
+        ``sim_seconds``; deterministic), and the wall seconds of the batches they ran in, shared out by the
+        expected simulated seconds (not deterministic)."""
         out: dict[str, dict[str, float]] = {}
         for task in self.used:
             row = out.setdefault(self.kind(task), {"runs": 0, "sim_s": 0.0, "wall_s": 0.0})
             row["runs"] += 1
-            row["sim_s"] += self.length(task)
+            simulated = (self.results.get(task) or {}).get("sim_seconds")
+            row["sim_s"] += simulated if isinstance(simulated, (int, float)) else self.length(task)
             row["wall_s"] += self.wall.get(task, 0.0)
         return out
 
