@@ -19,6 +19,14 @@ no goal on the cost's cycles run whole that the start meets: the search's
 shortened cycles do not show every pedal switch of the whole ones. Those
 whole runs are the before/after table's, so they are not run twice.
 
+The search runs on the harder perturbed twin (:attr:`TuneConf.search_on_harder_twin`)
+when the twin has standard errors: the goals must hold on every perturbed twin.
+It stops early after a round whose best meets every goal on the whole cycles with
+:attr:`TuneConf.early_stop_margin` to spare. Every run is kept by its task and
+never run twice; the evaluator runs ahead (:meth:`Evaluator.prefetch`: the next
+round's first candidates beside the guard's whole cycles), which changes the
+time, never a result.
+
 Nothing depends on the order tasks finish in: candidates are built in key
 order, results are taken in that order and ties go to the first.
 """
@@ -28,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -103,6 +112,8 @@ class Round:
     improved: bool = False
     #: candidates that improved the cost but failed a check scenario: {key, value, failed}
     guarded: list[dict[str, Any]] = field(default_factory=list)
+    #: the search stopped after this round: the goals were met with the margin to spare
+    stopped: bool = False
 
 
 @dataclass
@@ -126,6 +137,10 @@ class TuneResult:
     checks_after: dict[str, dict[str, Any]] = field(default_factory=dict)  #: scenario -> metrics, the tuned values
     #: (the table's last row, control.vehicle_max_speed) [m/s] when the table stops short of it, else None
     table_short: tuple[float, float] | None = None
+    #: runs, simulated seconds and wall seconds of each kind of run (:meth:`Evaluator.kind`)
+    work: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: the twin the search ran on: "the twin", or a perturbed twin's name
+    searched_on: str = "the twin"
 
     def new_check_failures(self, runs: Mapping[str, Mapping[str, Any] | None]) -> list[str]:
         """The checks of the check scenarios ``runs`` fail that the start passes on the twin."""
@@ -165,7 +180,8 @@ class Evaluator:
     """Candidates -> costs, through the runner, remembering every candidate already run."""
 
     def __init__(self, run: Runner, base: RunTask, base_control: Any, cycles: Sequence[Cycle], conf: TuneConf,
-                 start_of_profile: float, progress: Any = None, checks: Sequence[Check] = ()) -> None:
+                 start_of_profile: float, progress: Any = None, checks: Sequence[Check] = (),
+                 twins: Sequence[tuple[str, tuple[tuple[str, float], ...]]] = (), workers: int = 2) -> None:
         self.run = run
         self.base = base
         self.base_control = base_control
@@ -184,8 +200,18 @@ class Evaluator:
         self.whole: dict[tuple[tuple[str, Any], ...], list[dict[str, Any] | None]] = {}
         #: the check scenarios' failures and the whole cycles' goal misses of the start (a move may not add to them)
         self.allowed_failures: set[str] | None = None
-        self.runs = 0
+        self.ran = 0  #: bench runs run (:attr:`runs`: those the search used)
         self.interrupted = False
+        #: every task run so far, by task: its metrics (a task is never run twice)
+        self.results: dict[RunTask, dict[str, Any] | None] = {}
+        #: every task the search used (an ordered set), and each run's share of its batch's wall seconds
+        self.used: dict[RunTask, None] = {}
+        self.wall: dict[RunTask, float] = {}
+        self.cycle_seconds: dict[str | None, float] = {c.path: c.seconds for c in self.cycles}
+        #: the perturbed twins of the robustness check: (name, VehicleParams changes)
+        self.twins: list[tuple[str, tuple[tuple[str, float], ...]]] = list(twins)
+        #: the runner's workers: how many candidates :meth:`prefetch` runs beside the guard's runs
+        self.workers = max(1, workers)
 
     def refused(self, values: Values) -> str | None:
         """Why the controller refuses ``values`` (None: it takes them)."""
@@ -196,8 +222,9 @@ class Evaluator:
         return None
 
     def tasks(self, values: Values, whole: bool, plot: bool = False,
-              vehicle: tuple[tuple[str, float], ...] = ()) -> list[RunTask]:
-        """One task per cycle for the candidate ``values``."""
+              vehicle: tuple[tuple[str, float], ...] | None = None) -> list[RunTask]:
+        """One task per cycle for the candidate ``values`` (on ``vehicle``; None: the twin the search runs on)."""
+        vehicle = self.base.vehicle if vehicle is None else vehicle
         out = []
         for c in self.cycles:
             duration = None
@@ -207,8 +234,10 @@ class Evaluator:
                                            control=tuple(sorted(values.items()))))
         return out
 
-    def check_tasks(self, values: Values, vehicle: tuple[tuple[str, float], ...] = ()) -> list[RunTask]:
-        """One task per check scenario (whole, its own profile) for the candidate ``values``."""
+    def check_tasks(self, values: Values, vehicle: tuple[tuple[str, float], ...] | None = None) -> list[RunTask]:
+        """One task per check scenario (whole, its own profile) for the candidate ``values`` (``vehicle`` as in
+        :meth:`tasks`)."""
+        vehicle = self.base.vehicle if vehicle is None else vehicle
         return [dataclasses.replace(self.base, scenario=c.path, cycle=None, duration=None, vehicle=vehicle,
                                     control=tuple(sorted(values.items()))) for c in self.checks]
 
@@ -244,22 +273,142 @@ class Evaluator:
             self.allowed_failures = failures
         return sorted(failures - self.allowed_failures)
 
-    def execute(self, tasks: Sequence[RunTask], name: str) -> list[dict[str, Any] | None]:
-        """Run ``tasks``; each one's metrics, or None when it crashed (a one-line error logged)."""
-        if not tasks:
-            return []
-        outcome = self.run(run_task, list(tasks), name, self.progress)
-        self.runs += len(tasks)
-        if outcome.interrupted:
-            self.interrupted = True
-            raise KeyboardInterrupt
-        results: list[dict[str, Any] | None] = []
-        for task, o in zip(tasks, outcome.outcomes):
-            value = o.value if o.error is None else {"error": o.error}
-            if value.get("error"):
-                log.warning("run %s: %s", task.cycle or "scenario profile", value["error"])
-            results.append(value)
-        return results
+    def execute(self, tasks: Sequence[RunTask], name: str, use: bool = True) -> list[dict[str, Any] | None]:
+        """Run ``tasks``; each one's metrics, or None when it crashed (a one-line error logged).
+
+        A task already run (:meth:`prefetch`, or an earlier call) is not run again: every result is kept by its
+        task. The tasks that run are submitted longest first, so the last short ones fill the other workers
+        while a whole cycle finishes. ``use``: the search uses these results (:attr:`used`; the prefetch's
+        are used when a later call asks for them).
+        """
+        missing: list[RunTask] = []
+        for task in tasks:
+            if task not in self.results and task not in missing:
+                missing.append(task)
+        if missing:
+            missing.sort(key=self.length, reverse=True)
+            started = time.perf_counter()
+            outcome = self.run(run_task, list(missing), name, self.progress)
+            self.ran += len(missing)
+            total = sum(self.length(t) for t in missing) or 1.0
+            wall = time.perf_counter() - started
+            for task in missing:
+                self.wall[task] = wall * self.length(task) / total
+            if outcome.interrupted:
+                self.interrupted = True
+                raise KeyboardInterrupt
+            for task, o in zip(missing, outcome.outcomes):
+                value = o.value if o.error is None else {"error": o.error}
+                if value.get("error"):
+                    log.warning("run %s: %s", task.cycle or "scenario profile", value["error"])
+                self.results[task] = value
+        if use:
+            for task in tasks:
+                self.used.setdefault(task, None)
+        return [self.results[task] for task in tasks]
+
+    @property
+    def runs(self) -> int:
+        """The bench runs the search used (the same whichever runner ran them, and however far ahead)."""
+        return len(self.used)
+
+    @property
+    def work(self) -> dict[str, dict[str, float]]:
+        """The runs the search used, by kind (:meth:`kind`): runs and simulated seconds (each run's own
+        ``sim_seconds``; deterministic), and the wall seconds of the batches they ran in, shared out by the
+        expected simulated seconds (not deterministic)."""
+        out: dict[str, dict[str, float]] = {}
+        for task in self.used:
+            row = out.setdefault(self.kind(task), {"runs": 0, "sim_s": 0.0, "wall_s": 0.0})
+            row["runs"] += 1
+            simulated = (self.results.get(task) or {}).get("sim_seconds")
+            row["sim_s"] += simulated if isinstance(simulated, (int, float)) else self.length(task)
+            row["wall_s"] += self.wall.get(task, 0.0)
+        return out
+
+    def unused(self) -> tuple[int, float]:
+        """The runs made ahead that the search never asked for: (runs, wall seconds)."""
+        tasks = [t for t in self.results if t not in self.used]
+        return len(tasks), sum(self.wall.get(t, 0.0) for t in tasks)
+
+    def length(self, task: RunTask) -> float:
+        """A task's simulated seconds (expected; a check scenario: the search's duration)."""
+        if task.duration is not None:
+            return task.duration
+        if task.scenario != self.base.scenario:
+            return self.conf.search_duration_s
+        return self.cycle_seconds.get(task.cycle, self.conf.search_duration_s)
+
+    def kind(self, task: RunTask) -> str:
+        """Which part of the work a task is (:attr:`work`): the search's shortened cycles (the candidates'
+        runs, which never ask for plot samples), the cost's cycles whole, the check scenarios; on a perturbed
+        twin or the twin itself."""
+        if task.scenario != self.base.scenario:
+            kind = "check scenarios"
+        elif not task.plot:
+            kind = "search (shortened cycles)"
+        else:
+            kind = "whole cycles"
+        return kind + (", perturbed twin" if task.vehicle else "")
+
+    def guard_tasks(self, values: Values) -> list[RunTask]:
+        """The runs :meth:`guard` needs for ``values``."""
+        out = self.check_tasks(values) if self.checks else []
+        if self.conf.check_whole_cycles:
+            out += self.tasks(values, whole=True, plot=True)
+        return out
+
+    def final_tasks(self, start: Values, best: Values) -> list[RunTask]:
+        """The runs of the before/after table and the robustness check (:func:`tune`): the cycles whole and the
+        check scenarios of ``start`` and ``best`` on the twin itself, then of ``best`` on each perturbed twin."""
+        out: list[RunTask] = []
+        for values in (start, best):
+            out += self.tasks(values, whole=True, plot=True, vehicle=())
+        for values in (start, best):
+            out += self.check_tasks(values, vehicle=())
+        for _, changes in self.twins:
+            out += self.tasks(best, whole=True, plot=True, vehicle=changes) + self.check_tasks(best, vehicle=changes)
+        return out
+
+    def prefetch(self, guard: Values | None, candidates: Sequence[Values] = (),
+                 final: tuple[Values, Values] | None = None) -> None:
+        """Run ahead, in one batch: the guard's runs of ``guard``, as many of ``candidates`` (the next round's,
+        should the guard take the move) as fill the other workers while the guard's longest run finishes, and
+        the :meth:`final_tasks` of ``final`` ((start, best)).
+
+        The search waits for the guard's whole cycles anyway (one UDDS whole is as long as 3-4 candidates);
+        the candidates keep the other workers busy meanwhile, and no more of them run than that, so a move
+        the guard refuses, or a search that stops there, loses little. Nothing it runs changes a result (a
+        run is a function of its task).
+        """
+        tasks = self.guard_tasks(guard) if guard is not None else []
+        tasks = [t for t in tasks if t not in self.results]
+        if final is not None:
+            tasks += self.final_tasks(*final)
+        lengths = sorted((self.length(t) for t in tasks), reverse=True)
+        # what the other workers can run while the longest guard run goes on
+        gap = (self.workers - 1) * lengths[0] - sum(lengths[1:]) if lengths else 0.0
+        for values in candidates:
+            if gap <= 0:
+                break
+            key = tuple(sorted(values.items()))
+            if key in self.known or self.refused(values) is not None:
+                continue
+            more = self.tasks(values, whole=False)
+            tasks += more
+            gap -= sum(self.length(t) for t in more)
+        self.execute(tasks, "tune-ahead", use=False)
+
+    def meets_with_margin(self, values: Values) -> bool:
+        """Whether ``values`` meets every goal on the cost's cycles whole (on the twin the search runs on) with
+        :attr:`TuneConf.early_stop_margin` to spare, and its check scenarios fail nothing the start passes
+        (:meth:`guard` ran both)."""
+        margin = self.conf.early_stop_margin
+        if not self.conf.early_stop or not self.conf.check_whole_cycles:
+            return False
+        tight = dataclasses.replace(self.conf, rmse_kmh_max=self.conf.rmse_kmh_max * (1.0 - margin),
+                                    switches_per_min_max=self.conf.switches_per_min_max * (1.0 - margin))
+        return not any(goal_misses(m, tight) for m in self.whole_runs(values)) and not self.guard(values)
 
     def limit_switches_to(self, values: Values) -> None:
         """Take the pedal-switch limit of each cycle from the runs of ``values`` where they are above the goal.
@@ -297,24 +446,33 @@ class Evaluator:
         return [self.cost(values) for values in candidates]
 
 
+def moves_from(best: Values, conf: TuneConf, step: float) -> list[tuple[str, Any, Values]]:
+    """A round's candidates from ``best``: every key one ``step`` up and down, in key order."""
+    return [(key, value, {**best, key: value}) for key in conf.keys for value in neighbours(key, best[key], step)]
+
+
 def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambda text: None
            ) -> tuple[Values, Cost, Cost, list[Round]]:
-    """The coordinate search from ``start`` (see the module docstring): (best, start's cost, best's cost, rounds)."""
+    """The coordinate search from ``start`` (see the module docstring): (best, start's cost, best's cost, rounds).
+
+    Before each guard the evaluator runs ahead (:meth:`Evaluator.prefetch`): the guard's runs together with
+    the next round's candidates from the move (or, in the last round, the final runs with it as the best),
+    which the search needs next whenever the guard takes the move. The moves taken are the same either way.
+    """
     best = dict(start)
+    step = conf.step_factor
     evaluator.costs([best])
+    evaluator.prefetch(best, [m[2] for m in moves_from(best, conf, step)] if conf.rounds else [],
+                       None if conf.rounds else (start, best))
     evaluator.limit_switches_to(best)
     start_cost = best_cost = evaluator.cost(best)
     evaluator.guard(best)  # the start's: what every move is compared with
     allowed = sorted(getattr(evaluator, "allowed_failures", None) or ())
     say(f"start: {best_cost.describe()}" + (f"; it already fails {', '.join(allowed)} (a move may too)" if allowed
                                            else ""))
-    step = conf.step_factor
     rounds: list[Round] = []
     for index in range(conf.rounds):
-        moves: list[tuple[str, Any, Values]] = []
-        for key in conf.keys:
-            for value in neighbours(key, best[key], step):
-                moves.append((key, value, {**best, key: value}))
+        moves = moves_from(best, conf, step)
         record = Round(index + 1, step)
         costs = evaluator.costs([m[2] for m in moves])
         record.tried = [{"key": k, "value": v, "cost": c} for (k, v, _), c in zip(moves, costs)]
@@ -332,7 +490,10 @@ def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambd
             record.tried.append({"key": "+".join(first), "value": None, "cost": combined_cost})
             if combined_cost < order[0][0]:
                 order.insert(0, (combined_cost, "+".join(first), None, combined))
+        last = index + 1 == conf.rounds
         for new_cost, key, value, new in order:
+            evaluator.prefetch(new, [] if last else [m[2] for m in moves_from(new, conf, step)],
+                               (start, new) if last else None)
             failed = evaluator.guard(new)
             if failed:
                 record.guarded.append({"key": key, "value": value, "failed": failed})
@@ -348,6 +509,11 @@ def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambd
         changed = ", ".join(f"{k} {start[k]}->{v}" for k, v in best.items() if start[k] != v) or "none"
         say(f"round {index + 1}/{conf.rounds} (step x{record.step:.3g}, {len(moves)} candidates): "
             f"{best_cost.describe()}; changed: {changed}")
+        if record.improved and not last and evaluator.meets_with_margin(best):
+            record.stopped = True
+            say(f"stopped after round {index + 1}: the goals are met on the cycles whole with "
+                f"{conf.early_stop_margin:.0%} to spare (tune.early_stop)")
+            break
     return best, start_cost, best_cost, rounds
 
 
@@ -402,8 +568,10 @@ def check_list(conf: TuneConf) -> list[Check]:
 
 
 def tune(vehicle_file: str | Path, config_path: str | Path, conf: TuneConf, run: Runner,
-         say: Say = lambda text: None, progress: Any = None, scenario: str | Path | None = None) -> TuneResult:
-    """Tune the controller of ``config_path`` on the twin ``vehicle_file`` (see the module docstring).
+         say: Say = lambda text: None, progress: Any = None, scenario: str | Path | None = None,
+         workers: int = 2) -> TuneResult:
+    """Tune the controller of ``config_path`` on the twin ``vehicle_file`` (see the module docstring);
+    ``workers``: the runner's (how far the search runs ahead, :meth:`Evaluator.prefetch`).
 
     :raises ConfigError: a bad twin, config, scenario or cycle (before anything runs).
     :raises KeyboardInterrupt: interrupted (the runner cancelled the unfinished runs).
@@ -423,39 +591,30 @@ def tune(vehicle_file: str | Path, config_path: str | Path, conf: TuneConf, run:
     cycles = cycle_list(conf)
     checks = check_list(conf)
     start = {key: get_key(base_config.control, key) for key in conf.keys}
+    twins = perturbed_twins(twin.params, twin.uncertainty, conf.perturbation_sigmas)
+    # the search on the harder corner: the goals are to hold on every perturbed twin, and the harder one
+    # binds (it is first)
+    search_vehicle = twins[0][1] if twins and conf.search_on_harder_twin else ()
     base = RunTask(str(scenario_path), None, None, str(Path(base_config.source).resolve()),
-                   str(Path(vehicle_file).resolve()))
+                   str(Path(vehicle_file).resolve()), vehicle=search_vehicle)
     evaluator = Evaluator(run, base, base_config.control, cycles, conf, base_scenario.start_of_profile, progress,
-                          checks)
+                          checks, twins, workers)
     say(f"tuning {len(conf.keys)} keys on {twin.name}, cycles {', '.join(c.name for c in cycles)} "
         f"(the search runs the first {conf.search_duration_s:g} s of each), {conf.rounds} round(s)"
-        + (f"; every move checked on {', '.join(c.name for c in checks)}" if checks else ""))
+        + (f"; every move checked on {', '.join(c.name for c in checks)}" if checks else "")
+        + (f"; the search runs on the perturbed twin {twins[0][0]}" if search_vehicle else ""))
     best, start_cost, best_cost, rounds = search(start, evaluator, conf, say)
 
-    twins = perturbed_twins(twin.params, twin.uncertainty, conf.perturbation_sigmas)
-    # before and after on the whole cycles: already run by the guard when it checks them, else run here
-    final: list[RunTask] = []
-    for values in (start, best):
-        if tuple(sorted(values.items())) not in evaluator.whole and (values is start or best != start):
-            final += evaluator.tasks(values, whole=True, plot=True)
-    whole = len(final)
-    for _, changes in twins:
-        final += evaluator.tasks(best, whole=True, vehicle=changes) + evaluator.check_tasks(best, vehicle=changes)
-    say(f"checking: before and after on the whole cycles, and on {len(twins)} perturbed twins ({len(final)} runs)")
+    say(f"checking: before and after on the whole cycles, and on {len(twins)} perturbed twins")
+    final = evaluator.final_tasks(start, best)
     results = evaluator.execute(final, "tune-check")
     n, k = len(cycles), len(checks)
-    at = 0
-    for values in (start, best):
-        key = tuple(sorted(values.items()))
-        if key not in evaluator.whole:
-            evaluator.whole[key] = results[at:at + n]
-            at += n
     names = [c.name for c in cycles]
     check_names = [c.name for c in checks]
-    before = dict(zip(names, evaluator.whole_runs(start)))
-    after = dict(zip(names, evaluator.whole_runs(best)))
-    results = results[whole:]
-    checks_before, checks_after = (evaluator.check_runs(start), evaluator.check_runs(best)) if checks else ({}, {})
+    before, after = dict(zip(names, results[:n])), dict(zip(names, results[n:2 * n]))
+    checks_before = dict(zip(check_names, results[2 * n:2 * n + k]))
+    checks_after = dict(zip(check_names, results[2 * n + k:2 * n + 2 * k]))
+    results = results[2 * n + 2 * k:]
     robustness = []
     for j, (name, changes) in enumerate(twins):
         at = j * (n + k)
@@ -464,7 +623,14 @@ def tune(vehicle_file: str | Path, config_path: str | Path, conf: TuneConf, run:
         robustness.append({"name": name, "changes": dict(changes), "runs": runs,
                            "misses": {c: goal_misses(m, conf) for c, m in runs.items()}, "checks": check_runs,
                            "check_failures": sorted(check_failures(check_runs) - check_failures(checks_before))})
+    work = evaluator.work
+    unused, unused_wall = evaluator.unused()
+    say(f"work: {evaluator.runs} bench runs used; " + "; ".join(
+        f"{kind} {w['runs']:.0f} runs, {w['sim_s']:.0f} s simulated, about {w['wall_s']:.0f} s wall"
+        for kind, w in work.items()) + f"; run ahead and not used: {unused} runs, about {unused_wall:.0f} s wall")
     return TuneResult(conf, cycles, start, best, start_cost, best_cost, rounds, evaluator.runs,
                       before, after, robustness, checks=checks, checks_before=checks_before,
-                      checks_after=checks_after, table_short=table_short)
+                      checks_after=checks_after, table_short=table_short,
+                      work={kind: {"runs": w["runs"], "sim_s": w["sim_s"]} for kind, w in work.items()},
+                      searched_on=twins[0][0] if search_vehicle else "the twin")
 
