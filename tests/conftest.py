@@ -32,6 +32,15 @@ def _need(path: Path, what: str) -> Path:
 
 
 @pytest.fixture
+def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """An empty DBC layouts cache of the test's own (DBW_BRIDGE_CACHE_DIR), switched on."""
+    folder = tmp_path / "cache"
+    monkeypatch.setenv("DBW_BRIDGE_CACHE_DIR", str(folder))
+    monkeypatch.delenv("DBW_BRIDGE_NO_CACHE", raising=False)
+    return folder
+
+
+@pytest.fixture
 def rav4_dbc() -> Path:
     """The real Toyota RAV4 DBC (opendbc's, committed in tests/data)."""
     return RAV4_DBC

@@ -169,3 +169,12 @@ def reference_document() -> dict:
     doc["dbc"] = str((REFERENCE_CONFIG.parent / doc["dbc"]).resolve())
     doc["calibration"] = str((REFERENCE_CONFIG.parent / doc["calibration"]).resolve())
     return doc
+
+
+def cruising(config) -> Harness:
+    """A bridge on the scripted car: 36 km/h forwards, a 10 m/s target (nothing run yet)."""
+    from dbw_bridge.bridge import Bridge
+
+    h = Harness(Bridge(config))
+    h.inputs.VEH_SPEED, h.inputs.DIRECTION, h.inputs.TARGET_SPEED = 36.0, 1, 10.0
+    return h

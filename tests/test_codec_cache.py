@@ -33,14 +33,6 @@ PROJECT_DBCS = [REFERENCE_DBC, DATA / "features.dbc", DATA / "awkward.dbc",
                 DATA / "toyota_rav4_comma2k19" / "toyota_2017.dbc"]
 
 
-@pytest.fixture
-def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    folder = tmp_path / "cache"
-    monkeypatch.setenv("DBW_BRIDGE_CACHE_DIR", str(folder))
-    monkeypatch.delenv("DBW_BRIDGE_NO_CACHE", raising=False)
-    return folder
-
-
 def _fresh(path: Path, monkeypatch: pytest.MonkeyPatch, **kwargs) -> DbcCodec:
     with monkeypatch.context() as m:
         m.setenv("DBW_BRIDGE_NO_CACHE", "1")

@@ -25,14 +25,6 @@ from dbw_bridge.config import load_config
 MESSAGE, SIGNAL = "THROTTLE_CMD", "THROTTLE_PEDAL_CMD"
 
 
-@pytest.fixture
-def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    folder = tmp_path / "cache"
-    monkeypatch.setenv("DBW_BRIDGE_CACHE_DIR", str(folder))
-    monkeypatch.delenv("DBW_BRIDGE_NO_CACHE", raising=False)
-    return folder
-
-
 def _tamper(folder: Path) -> tuple[Path, bytes]:
     """Halve the cached scale of the throttle command, with a header that matches the new body."""
     assert not load_layouts(REFERENCE_DBC).from_cache  # writes the entry

@@ -7,9 +7,8 @@ are exact)."""
 from __future__ import annotations
 
 import pytest
-from reference_car import Harness, load_reference_config
+from reference_car import Harness, cruising, load_reference_config
 
-from dbw_bridge.bridge import Bridge
 from dbw_bridge.safety import DbwState, Fault
 
 
@@ -19,8 +18,7 @@ def config():
 
 
 def ready(config) -> Harness:
-    h = Harness(Bridge(config))
-    h.inputs.VEH_SPEED, h.inputs.DIRECTION, h.inputs.TARGET_SPEED = 36.0, 1, 10.0
+    h = cruising(config)
     h.run(0.3)
     assert h.bridge.state == DbwState.READY
     return h

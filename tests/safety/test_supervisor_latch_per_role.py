@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from reference_car import Harness, load_reference_config
+from reference_car import Harness, cruising, load_reference_config
 
 from dbw_bridge.bridge import Bridge
 from dbw_bridge.safety import Fault
@@ -21,8 +21,7 @@ def config():
 
 
 def ready_at_36_kmh(config) -> Harness:
-    h = Harness(Bridge(config))
-    h.inputs.VEH_SPEED, h.inputs.DIRECTION, h.inputs.TARGET_SPEED = 36.0, 1, 10.0
+    h = cruising(config)
     h.inputs.TARGET_ACCEL = 0.5
     return h
 
