@@ -367,6 +367,7 @@ def config_from_mapping(
     inputs = _load_inputs(loader, catalog, top.get("inputs"), safety, periods, cycle_time)
     outputs = _load_outputs(loader, catalog, top.get("outputs"), cycle_time)
     _check_roles(loader, inputs, outputs)
+    _check_command_signals(loader, catalog, outputs, safety)
     used = {i.message for i in inputs.values()} | {o.message for o in outputs.values()}
     messages = _load_messages(loader, catalog, top.get("messages"), used, periods)
     used |= set(messages)
@@ -634,6 +635,46 @@ def _check_roles(loader: _Loader, inputs: Mapping[str, InputConfig], outputs: Ma
 
 
 OUTPUT_KEYS_EXTRA = ("message", "period")
+#: The output fields that carry a physical command: (role, field) -> quantity. The bridge sends them in
+#: SI units (percent, m/s^2), clamped into the signal's DBC range and never converted.
+COMMAND_FIELDS: dict[tuple[str, str], str] = {
+    ("throttle", "command"): "percent",
+    ("brake", "command"): "percent",
+    ("accel", "command"): "accel",
+    ("status", "accel_cmd"): "accel",
+}
+
+
+def _check_command_signals(loader: _Loader, codec: _Catalog, outputs: Mapping[str, OutputConfig],
+                           safety: SafetyConf) -> None:
+    """Refuse a command signal that cannot carry what the bridge sends (a DBC disagreeing with the bridge).
+
+    The unit must be the quantity's SI unit (a fraction, ``bar`` or ``g`` would multiply every command
+    on the wire), the DBC range must hold 0 (the clamp would turn "no throttle" into the range's
+    minimum, sent while braking), and a brake must reach ``max_brake_pct`` (else SAFE_STOP's brake is
+    clamped to less than the safety config asks for).
+    """
+    for (role, key), quantity in COMMAND_FIELDS.items():
+        out = outputs.get(role)
+        if out is None or key not in out.signals:
+            continue
+        where = f"outputs.{role}.{key}"
+        layout = codec.message(out.message).signal(out.signals[key])
+        si_unit, known = QUANTITIES[quantity]
+        unit = layout.unit or ""
+        if known.get(unit) != 1.0:
+            raise loader.fail(where, f"unit {unit!r} of {out.message}.{layout.name} is not {si_unit!r}: the bridge "
+                                     f"sends the {role} {key} in {si_unit} unconverted (fix the DBC's unit or scale)")
+        lo, hi = layout.minimum, layout.maximum
+        if lo is None or hi is None or not hi > lo:  # no range given: the encoder's raw range holds
+            continue
+        if not lo <= 0.0 <= hi:
+            raise loader.fail(where, f"the range [{lo:g}|{hi:g}] of {out.message}.{layout.name} does not hold 0: "
+                                     f"a {role} {key} of 0 would be sent as {lo if lo > 0 else hi:g} {si_unit}")
+        if role == "brake" and hi < safety.max_brake_pct:
+            raise loader.fail(where, f"the range [{lo:g}|{hi:g}] of {out.message}.{layout.name} ends below "
+                                     f"safety.max_brake_pct {safety.max_brake_pct:g} %: a safe stop would be clamped "
+                                     f"to {hi:g} % (lower max_brake_pct, or fix the DBC)")
 
 
 def _load_outputs(loader: _Loader, codec: _Catalog, section: Any, cycle_time: float) -> dict[str, OutputConfig]:
