@@ -414,8 +414,15 @@ class Supervisor:
                 self._stop_low = math.inf
                 self._stop_full = False
             self.tracking.reset()
-            speed = a.usable.get("speed")  # fresh, plausible and consistent (None otherwise)
+            # the regain is judged on the sample itself (fresh, plausible on arrival) and its magnitude: a
+            # car rolling back against its gear fails the direction check and the cross-checks, which void
+            # its speed for control, not for the stop; a signed speed falls below 0 rolling back
+            speed = a.usable.get("speed")
+            if speed is None:
+                speed = self._fresh_ok(a.now, "speed")
             if speed is not None:
+                if speed < 0.0:
+                    speed = -speed
                 if speed < self._stop_low:
                     self._stop_low = speed
                 elif speed > self._stop_low + REGAIN:
