@@ -447,6 +447,11 @@ def _check_acknowledgements(loader: _Loader, section: Any, inputs: Mapping[str, 
                     r.detail)
 
 
+#: The driver's pedal inputs and the safety key of the threshold their override must be able to pass.
+_OVERRIDE_THRESHOLDS = {"driver_brake_pedal": "driver_brake_override_pct",
+                        "driver_throttle_pedal": "driver_throttle_override_pct"}
+
+
 def _load_inputs(
     loader: _Loader, codec: _Catalog, section: Any, safety: SafetyConf, periods: Mapping[str, float],
     cycle_time: float,
@@ -558,6 +563,11 @@ def _load_inputs(
                 lo, hi = min(mins), max(maxs)  # type: ignore[type-var]
                 if hi > lo:  # a [0|0] range in a DBC means "not given"
                     minimum, maximum = lo * factor, hi * factor
+        threshold = _OVERRIDE_THRESHOLDS.get(role)
+        if threshold is not None and maximum is not None and not maximum > getattr(safety, threshold):
+            raise loader.fail(where, f"the range of {message.name}.{signals[0]} ends at {maximum:g} %, not above "
+                                     f"safety.{threshold} {getattr(safety, threshold):g} %: the driver could never "
+                                     "take the car back (a fraction needs the DBC scaled to percent)")
         result[role] = InputConfig(
             role=role,
             message=message.name,
