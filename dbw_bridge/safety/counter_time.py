@@ -62,7 +62,8 @@ class CounterClock:
                 or self._in_sequence(counter, last, now - self._at)
                 or (candidate is not None and self._in_sequence(counter, candidate, now - self._candidate_at))):
             self._counter = counter
-            self._at = now
+            if last is None or not now <= self._at:  # a frame from the past never moves the reference back (the time
+                self._at = now  # since would explain any advance)
             self._candidate = None
             return True
         self._candidate = counter

@@ -15,7 +15,10 @@ meets the grown interval; the new interval is then their intersection. So:
   rejected one (no re-anchoring on an implausible value);
 - a burst of samples in one cycle cannot walk the value away, because the
   intersection does not widen with the number of samples, only with time;
-- after a timeout the interval has grown with the gap, as physics allows.
+- after a timeout the interval has grown with the gap, as physics allows;
+- a sample received before the last accepted one (reordered, a stamp from
+  the past) gets no allowance for its age and never moves the reference
+  back.
 
 ``width`` covers what a receiver cannot know: the delay between the sample
 being taken and being stamped (up to one report period, at the rate limit)
@@ -59,7 +62,8 @@ class RateJudge:
                 high = hi
         self._lo = low
         self._hi = high
-        self._t = now
+        if last is None or now > last:  # a sample from the past (reordered, an old stamp) never moves the
+            self._t = now  # reference back: the next sample would be judged against all the time between
         return True
 
     def rebase(self, now: float) -> None:
