@@ -268,8 +268,8 @@ class Supervisor:
                 faults |= _IMPLAUSIBLE
             elif fresh:
                 usable[role] = values[role]
-            if is_driver and fresh and ok[role]:  # the override reads the sample itself: no latch
-                driver[role] = values[role]
+            if is_driver and fresh:  # the override reads the sample itself, whatever its verdict and latch:
+                driver[role] = values[role]  # a pedal beyond its DBC range is pressed (NaN passes no threshold)
             if required:
                 if not fresh:
                     faults |= timeout_bit
@@ -282,7 +282,7 @@ class Supervisor:
         if clock.faulted(now):
             faults |= _CLOCK
 
-        # driver override: on the fresh sample itself (a latch must not cost the driver the car)
+        # driver override: on the fresh sample itself (neither a latch nor its verdict may cost the driver the car)
         if driver:
             brake = driver.get("driver_brake_pedal")
             throttle = driver.get("driver_throttle_pedal")
@@ -359,11 +359,12 @@ class Supervisor:
         return Assessment(now, dt, faults, usable, driver_braking, override, engage, edge, over_speed,
                           gear, target_direction, bus_failed)
 
-    def _fresh_ok(self, now: float, role: str) -> Any:
-        """The role's last value if fresh and plausible as a sample (latch ignored), else None."""
+    def _fresh_ok(self, now: float, role: str, judged: bool = True) -> Any:
+        """The role's last value if fresh and plausible as a sample (latch ignored; with ``judged`` False
+        whatever its verdict, as the override reads it), else None."""
         samples = self.samples
         stamp = samples.stamp.get(role)
-        if stamp is None or not samples.ok[role]:
+        if stamp is None or (judged and not samples.ok[role]):
             return None
         fresh = stamp <= now + self.clock.tolerance and now - stamp <= self._timeout[role]  # as in assess
         return samples.value[role] if fresh else None
@@ -459,9 +460,11 @@ class Supervisor:
         except Exception:  # noqa: BLE001  (the error path must not raise)
             pass
         try:
-            override = bool(self._fresh_ok(now, "brake_pressed") or self._fresh_ok(now, "disengage_button")
-                            or _above(self._fresh_ok(now, "driver_brake_pedal"), self.conf.driver_brake_override_pct)
-                            or _above(self._fresh_ok(now, "driver_throttle_pedal"),
+            driver = self._fresh_ok  # the fresh sample whatever its verdict, as in assess
+            override = bool(driver(now, "brake_pressed", False) is True
+                            or driver(now, "disengage_button", False) is True
+                            or _above(driver(now, "driver_brake_pedal", False), self.conf.driver_brake_override_pct)
+                            or _above(driver(now, "driver_throttle_pedal", False),
                                       self.conf.driver_throttle_override_pct))
         except Exception:  # noqa: BLE001
             override = False
