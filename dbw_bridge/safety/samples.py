@@ -155,22 +155,24 @@ class InputSamples:
                     self.last_bad = now
 
     def forget_after(self, now: float) -> None:
-        """Every sample received later than ``now`` is forgotten (never fresh); the latches and the rate
-        checks keep their times (a later time only holds them longer)."""
+        """Every sample received later than ``now`` is forgotten (never fresh); the latches keep their
+        times (a later time only holds them longer); a rate check's reference later than ``now`` is dated
+        ``now`` (a sample from the past never moves it back: it would judge every later sample against
+        an interval that does not grow until the clock reached it)."""
         stamps = self.stamp
         for role, stamp in stamps.items():
             if stamp > now:
                 stamps[role] = _NEVER
+        for _kind, judge in self.judges.values():
+            if judge is not None:
+                judge.rebase(now)
 
     def rebase(self, now: float) -> None:
         """The clock went back: every sample is dated in the old clock, so none is fresh any more;
         an implausible one is remembered from ``now``."""
-        self.forget_after(now)
+        self.forget_after(now)  # (the rate checks re-dated there)
         for role, bad in self.bad_at.items():
             if bad > now:
                 self.bad_at[role] = now
         if self.last_bad > now:
             self.last_bad = now
-        for _kind, judge in self.judges.values():
-            if judge is not None:
-                judge.rebase(now)

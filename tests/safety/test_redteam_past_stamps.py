@@ -12,7 +12,7 @@ by the rate limit over the difference) and never moves the reference back.
 
 from __future__ import annotations
 
-from reference_car import engaged, reference_document
+from reference_car import engaged, load_reference_config, reference_document
 
 from dbw_bridge.bridge import Bridge
 from dbw_bridge.config import config_from_mapping
@@ -52,3 +52,27 @@ def test_a_frame_from_the_past_does_not_make_the_time_explain_a_late_replay():
     assert judge.judge(5, 1.0)
     assert judge.judge(6, -59.0)  # the next frame, stamped a minute in the past
     assert not judge.judge(9, 1.001)  # three ahead 1 ms after the reference: a 13-periods-late replay
+
+
+def test_after_a_frame_from_the_future_the_rate_check_follows_the_car_again():
+    # a speed report stamped 30 s ahead is a clock fault and never fresh; the rate check's reference it
+    # set must not stay in the future (a sample from the past no longer moves it back): the car, which
+    # goes on accelerating at 2 m/s^2, is plausible again and the bridge READY after fault_hold
+    h = engaged(Bridge(load_reference_config()), 36.0)
+    bridge = h.bridge
+    bridge.on_frame(h.frame("VEHICLE_SPEED_RPT"), h.t + 30.0)
+    h.inputs.ENGAGE_REQUEST = 0
+    states = []
+    for _ in range(300):
+        h.inputs.VEH_SPEED += 2.0 * 3.6 * 0.01
+        h.inputs.LONG_ACCEL = 2.0
+        states.append(h.run(0.01)[0].state)
+    assert states[0] == DbwState.SAFE_STOP
+    h.inputs.BRAKE_PRESSED = 1  # only the driver ends a safe stop
+    h.run(0.04)
+    h.inputs.BRAKE_PRESSED = 0
+    for _ in range(150):
+        h.inputs.VEH_SPEED += 2.0 * 3.6 * 0.01
+        h.run(0.01)
+    assert bridge.supervisor.samples.ok["speed"]
+    assert bridge.state == DbwState.READY
