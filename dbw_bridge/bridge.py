@@ -129,10 +129,12 @@ class _Tx:
     The schedule counts calls, as the shells step the bridge once per control cycle: an output goes
     out every ``every`` cycles (its period in cycles), whatever the wake-up jitter. A shell stepping
     far faster than the cycle cannot flood the bus: an output also waits a quarter of its period
-    since it last went out (never after the clock went back, or at a non-finite time).
+    since it last went out (never after the clock went back, or at a non-finite time). A pedal output
+    (``pedal``) also goes out in the cycle the state changes, off its schedule: an override's ENABLE = 0
+    or SAFE_STOP's brake must not wait for a period of several cycles.
     """
 
-    __slots__ = ("_clamps", "calls", "every", "fields", "key", "last_sent", "min_gap", "recent", "tx")
+    __slots__ = ("_clamps", "calls", "every", "fields", "key", "last_sent", "min_gap", "pedal", "recent", "tx")
 
     def __init__(self, config: BridgeConfig, cfg: OutputConfig) -> None:
         message_cfg = config.messages[cfg.message]
@@ -144,6 +146,7 @@ class _Tx:
         self.min_gap = 0.25 * cfg.period
         self.last_sent = -math.inf
         self.fields = dict(cfg.signals)
+        self.pedal = cfg.role in ("throttle", "brake")
         self._clamps = {name: (signal, *self.tx.limits[signal]) for name, signal in self.fields.items()}
 
     def frame(self, values: dict[str, float], now: float) -> can.Message:
@@ -199,6 +202,7 @@ class Bridge:
         for tx in self._tx.values():
             tx.recent = self.supervisor.conflict.history(tx.key)
         self._states = config.outputs["status"].state_values if "status" in config.outputs else None
+        self._frames_state: DbwState | None = None  # the state of the last frames built (see _Tx)
         self.last_cycle: CycleRecord | None = None
         # required inputs start out missing: that is the start-up state, not a fault edge to report
         self._faults_prev = 0
@@ -421,9 +425,11 @@ class Bridge:
         """
         frames = []
         enable = 1.0 if pedals.enable else 0.0
+        changed = state is not self._frames_state  # the pedal outputs go out at once (see _Tx)
+        self._frames_state = state
         for role, tx in self._tx.items():
             tx.calls += 1
-            if not every_output:  # due: see _Tx (NaN gaps and negative ones send)
+            if not every_output and not (changed and tx.pedal):  # due: see _Tx (NaN gaps and negative ones send)
                 gap = now - tx.last_sent
                 if tx.calls < tx.every or 0.0 <= gap < tx.min_gap:
                     continue
