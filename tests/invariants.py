@@ -23,7 +23,8 @@ every cycle's frames, decoded with cantools:
   date at its next cycle (a non-finite step, a future or NaN receive time)
   holds from that cycle's time, not from the shell clock when it was sent
   (they differ when the clock steps in between);
-- a driver override received intact gives OFF and ENABLE = 0 in that cycle
+- a driver override received intact gives OFF and ENABLE = 0 in that cycle (a pedal beyond its DBC
+  range included)
   (one report later when two replayed frames back to back resynchronised the
   message's counter: the documented limit of any E2E receiver, docs/safety.md);
 - ENGAGED is entered only after a request of 0 was sent since the last
@@ -519,10 +520,14 @@ class World:
         message = DB.get_message_by_name(name)
         self.bridge.on_raw(message.frame_id, bytes(8), math.nan)
 
-    def override(self, kind: str, on: bool) -> None:
+    def override(self, kind: str, on: bool, pedal: float | None = None) -> None:
+        """The driver presses (or releases) ``kind``; a pedal at ``pedal`` % (default: every third press
+        beyond the DBC's [0|100], 110 % on the 8-bit signal: overtravel, a kick-down)."""
         key = {"brake": "BRAKE_PRESSED", "button": "DISENGAGE_BUTTON", "pedal": "BRAKE_PEDAL_DRIVER",
                "throttle": "THROTTLE_PEDAL_DRIVER"}[kind]
-        self.driver[key] = (1 if key in ("BRAKE_PRESSED", "DISENGAGE_BUTTON") else 40.0) if on else 0
+        if pedal is None:
+            pedal = 110.0 if self.counts.overrides % 3 == 2 else 40.0
+        self.driver[key] = (1 if key in ("BRAKE_PRESSED", "DISENGAGE_BUTTON") else pedal) if on else 0
         self.counts.overrides += on
 
     def bus(self, failed: bool) -> None:

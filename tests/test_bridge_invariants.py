@@ -81,9 +81,10 @@ class BridgeUnderAttack(RuleBasedStateMachine):
     def own_echo(self) -> None:
         self.world.echo()
 
-    @rule(kind=st.sampled_from(["brake", "button", "pedal", "throttle"]), on=st.booleans())
-    def driver(self, kind, on) -> None:
-        self.world.override(kind, on)
+    @rule(kind=st.sampled_from(["brake", "button", "pedal", "throttle"]), on=st.booleans(),
+          pedal=st.sampled_from([40.0, 110.0, 127.5]))
+    def driver(self, kind, on, pedal) -> None:
+        self.world.override(kind, on, pedal)
 
     @rule(request=st.sampled_from([0, 1]), speed=st.sampled_from([0.0, 10.0, 30.0, 655.35]))
     def planner(self, request, speed) -> None:
@@ -227,3 +228,16 @@ def test_two_replayed_driver_frames_back_to_back_delay_the_override_by_one_repor
         w.advance(0.01)
         assert w.clock - pressed <= 2 * PERIODS["DRIVER_RPT"] + 0.01 + 1e-9, "the override came later than one report"
     assert w.bridge.stats.rejected[("DRIVER_RPT", "COUNTER_JUMP")] == 2  # the first replay and the first genuine frame
+
+
+def test_a_pedal_override_beyond_the_dbc_range_gives_off_in_its_cycle() -> None:
+    """The world pressed its pedals only to 40 %; a driver's pedal reported at 110 % (the 8-bit signal's
+    overtravel beyond the DBC's [0|100]) gave SAFE_STOP instead of OFF before the fix (red team, session 7):
+    the oracle's check of the override (OFF and ENABLE = 0 in the cycle) runs inside advance."""
+    for kind in ("throttle", "pedal"):
+        w = World()
+        w.engage()
+        while w.bridge.state is DbwState.ENGAGED and w.clock < 1.0:
+            w.override(kind, True, 110.0)
+            w.advance(0.01)
+        assert w.bridge.state is DbwState.OFF
