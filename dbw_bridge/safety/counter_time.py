@@ -31,6 +31,7 @@ from __future__ import annotations
 
 #: Receive jitter the check allows [report periods].
 JITTER = 1.0
+_INF = float("inf")
 
 
 class CounterClock:
@@ -43,7 +44,7 @@ class CounterClock:
         self._period = period
         self._max_delta = max_delta
         self._counter: int | None = None
-        self._at = 0.0
+        self._at = -_INF  # the receive time of the last accepted frame (none yet)
         self._candidate: int | None = None
         self._candidate_at = 0.0
 
@@ -62,8 +63,8 @@ class CounterClock:
                 or self._in_sequence(counter, last, now - self._at)
                 or (candidate is not None and self._in_sequence(counter, candidate, now - self._candidate_at))):
             self._counter = counter
-            if last is None or not now <= self._at:  # a frame from the past never moves the reference back (the time
-                self._at = now  # since would explain any advance)
+            if not now <= self._at:  # a frame from the past never moves the reference back (the time since
+                self._at = now  # would explain any advance)
             self._candidate = None
             return True
         self._candidate = counter
