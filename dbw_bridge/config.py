@@ -657,13 +657,17 @@ COMMAND_FIELDS: dict[tuple[str, str], str] = {
 
 def _check_command_signals(loader: _Loader, codec: _Catalog, outputs: Mapping[str, OutputConfig],
                            safety: SafetyConf) -> None:
-    """Refuse a command signal that cannot carry what the bridge sends (a DBC disagreeing with the bridge).
+    """Refuse a command signal that cannot carry what the bridge sends (a DBC disagreeing with the bridge),
+    and a throttle output without a brake output.
 
     The unit must be the quantity's SI unit (a fraction, ``bar`` or ``g`` would multiply every command
     on the wire), the DBC range must hold 0 (the clamp would turn "no throttle" into the range's
     minimum, sent while braking), and a brake must reach ``max_brake_pct`` (else SAFE_STOP's brake is
     clamped to less than the safety config asks for).
     """
+    if "throttle" in outputs and "brake" not in outputs:
+        raise loader.fail("outputs.brake", "missing: a throttle output needs a brake output (SAFE_STOP brakes the "
+                                           "car to a stop; without one every stop would coast)")
     for (role, key), quantity in COMMAND_FIELDS.items():
         out = outputs.get(role)
         if out is None or key not in out.signals:

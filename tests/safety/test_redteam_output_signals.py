@@ -88,3 +88,14 @@ def test_a_pct_throttle_with_a_wider_range_still_has_the_envelope_ceiling(tmp_pa
             if frame.arbitration_id == DB.get_message_by_name("THROTTLE_CMD").frame_id:
                 sent.append(int.from_bytes(frame.data[0:2], "little") * 0.01)
     assert max(sent) == pytest.approx(config.safety.max_throttle_pct)
+
+
+def test_a_throttle_output_without_a_brake_output_is_refused():
+    # SAFE_STOP's brake (at least 20 %: "0 cannot make SAFE_STOP coast") needs a brake output to go
+    # out on; without one, a config with a throttle output loaded, drove, and every stop coasted
+    doc = reference_document()
+    del doc["outputs"]["brake"]
+    with pytest.raises(ConfigError, match=re.escape("no_brake.yaml: outputs.brake: missing")):
+        config_from_mapping(doc, "no_brake.yaml")
+    del doc["outputs"]["throttle"]  # no pedal outputs at all (a monitoring config): fine
+    assert "brake" not in config_from_mapping(doc, "monitor.yaml").outputs
