@@ -16,12 +16,14 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import random
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from dbw_bridge.codec import DbcCodec, MessageLayout, load_layouts
+from dbw_bridge.codec_layout import bit_positions
 from dbw_bridge.control.calibration import CalibrationTable
 from dbw_bridge.control.conf import LonControllerConf
 from dbw_bridge.data import find_config
@@ -370,6 +372,7 @@ def config_from_mapping(
     _check_command_signals(loader, catalog, outputs, safety)
     used = {i.message for i in inputs.values()} | {o.message for o in outputs.values()}
     messages = _load_messages(loader, catalog, top.get("messages"), used, periods)
+    _check_e2e_overlap(loader, catalog, messages, inputs, outputs)
     used |= set(messages)
     _check_acknowledgements(loader, top.get("acknowledge"), inputs, messages,
                             drives="throttle" in outputs or "brake" in outputs)
@@ -729,6 +732,51 @@ def _load_outputs(loader: _Loader, codec: _Catalog, section: Any, cycle_time: fl
 
 
 MESSAGE_KEYS = ("e2e", "max_counter_delta", "options", "period")
+
+
+def _e2e_bits(scheme: Any, frame_id: int, length: int) -> int:
+    """The payload bits ``scheme`` writes (counter and checksum), as a little-endian bit mask.
+
+    Found by protecting seeded random payloads with every counter value: a checksum bit that never
+    changed in 64 frames has odds of 2**-64. Generic across the schemes and their options.
+    """
+    rng = random.Random(length)
+    modulus = scheme.counter_modulus
+    written = 0
+    for trial in range(64):
+        payload = bytearray(rng.getrandbits(8) for _ in range(length))
+        buf = bytearray(payload)
+        scheme.apply(frame_id, buf, trial % modulus if modulus else None)
+        written |= int.from_bytes(buf, "little") ^ int.from_bytes(payload, "little")
+    return written
+
+
+def _check_e2e_overlap(loader: _Loader, codec: _Catalog, messages: Mapping[str, MessageConfig],
+                       inputs: Mapping[str, InputConfig], outputs: Mapping[str, OutputConfig]) -> None:
+    """Refuse a mapped signal on the bits a message's E2E scheme writes: the scheme's positions come from
+    ``messages.<name>.options``, not from the DBC, and a DBC that puts COUNTER and CHECKSUM elsewhere
+    would have a command overwritten on the wire (or a checksum decoded as an input)."""
+    mapped: dict[str, list[tuple[str, str]]] = {}
+    for role, cfg in inputs.items():
+        for signal in cfg.signals:
+            mapped.setdefault(cfg.message, []).append((f"inputs.{role}.signal", signal))
+    for role, out in outputs.items():
+        for key, signal in out.signals.items():
+            mapped.setdefault(out.message, []).append((f"outputs.{role}.{key}", signal))
+    for name, pairs in mapped.items():
+        message = messages.get(name)
+        if message is None or message.e2e == "none":
+            continue
+        layout = codec.message(name)
+        scheme = make_scheme(message.e2e, layout.length, **message.e2e_options)
+        written = _e2e_bits(scheme, message.frame_id, layout.length)
+        for where, signal in pairs:
+            bits = bit_positions(layout.signal(signal), layout.length)
+            clash = sorted({b // 8 for b in bits if written >> b & 1})
+            if clash:
+                raise loader.fail(where, f"{name}.{signal} overlaps the bytes {', '.join(map(str, clash))} where its "
+                                         f"{message.e2e} scheme writes the counter and checksum: set "
+                                         f"messages.{name}.options to where the DBC puts them")
 
 
 def _load_messages(loader: _Loader, codec: _Catalog, section: Any, used: set[str],
