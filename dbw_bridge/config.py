@@ -661,7 +661,7 @@ COMMAND_FIELDS: dict[tuple[str, str], str] = {
 def _check_command_signals(loader: _Loader, codec: _Catalog, outputs: Mapping[str, OutputConfig],
                            safety: SafetyConf) -> None:
     """Refuse a command signal that cannot carry what the bridge sends (a DBC disagreeing with the bridge),
-    and a throttle output without a brake output.
+    an ENABLE signal that cannot carry 0 and 1, and a throttle output without a brake output.
 
     The unit must be the quantity's SI unit (a fraction, ``bar`` or ``g`` would multiply every command
     on the wire), the DBC range must hold 0 (the clamp would turn "no throttle" into the range's
@@ -671,6 +671,18 @@ def _check_command_signals(loader: _Loader, codec: _Catalog, outputs: Mapping[st
     if "throttle" in outputs and "brake" not in outputs:
         raise loader.fail("outputs.brake", "missing: a throttle output needs a brake output (SAFE_STOP brakes the "
                                            "car to a stop; without one every stop would coast)")
+    for role in ("throttle", "brake"):
+        out = outputs.get(role)
+        if out is None:
+            continue
+        layout = codec.message(out.message).signal(out.signals["enable"])
+        lo, hi = layout.minimum, layout.maximum
+        ranged = lo is not None and hi is not None and hi > lo
+        for value in (0.0, 1.0):  # ENABLE = 0 must go out as 0 (a clamp or a rounding must not make it "on")
+            raw = (value - float(layout.offset)) / float(layout.scale)
+            if abs(raw - round(raw)) > 1e-9 or (ranged and not lo <= value <= hi):
+                raise loader.fail(f"outputs.{role}.enable", f"{out.message}.{layout.name} cannot carry {value:g} "
+                                                            "exactly (its scale, offset or range): ENABLE is 0 or 1")
     for (role, key), quantity in COMMAND_FIELDS.items():
         out = outputs.get(role)
         if out is None or key not in out.signals:

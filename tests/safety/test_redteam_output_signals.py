@@ -10,7 +10,8 @@ that disagrees must be refused at load time, naming the key, before any frame go
   into 5 %, sent with ENABLE = 1 while the bridge brakes (throttle and brake together);
 - a brake command whose range ends below ``max_brake_pct``: SAFE_STOP and the stop escalation are
   clamped to the DBC's top (here 10 %: the car coasts);
-- an acceleration command in g: every value sent 9.8 times too large.
+- an acceleration command in g: every value sent 9.8 times too large;
+- an ENABLE signal that cannot carry 0 (an offset of 0.5: ENABLE = 0 clamped to 0.5, not 0) or 1.
 
 Each case was accepted (and, for the first two, engaged and sent) before the check in
 ``config._load_outputs``.
@@ -58,8 +59,13 @@ def _config(tmp_path, old: str, new: str, **safety: float):
          "outputs.status.accel_cmd", "unit 'g'"),
         (ACCEL, ' SG_ ACCEL_CMD : 24|16@1- (0.001,1) [0.5|3] "m/s^2" VEHICLE',
          "outputs.status.accel_cmd", "0"),
+        (' SG_ THROTTLE_ENABLE : 16|1@1+ (1,0) [0|1] "" VEHICLE', ' SG_ THROTTLE_ENABLE : 16|1@1+ (1,0.5) [0.5|1.5] "" VEHICLE',
+         "outputs.throttle.enable", "ENABLE is 0 or 1"),
+        (' SG_ BRAKE_ENABLE : 16|1@1+ (1,0) [0|1] "" VEHICLE', ' SG_ BRAKE_ENABLE : 16|2@1+ (2,0) [0|6] "" VEHICLE',
+         "outputs.brake.enable", "ENABLE is 0 or 1"),
     ],
-    ids=["throttle-fraction", "throttle-offset", "brake-short", "brake-bar", "accel-g", "accel-offset"],
+    ids=["throttle-fraction", "throttle-offset", "brake-short", "brake-bar", "accel-g", "accel-offset",
+         "enable-offset", "enable-scale"],
 )
 def test_a_command_signal_that_cannot_carry_what_the_bridge_sends_is_refused(tmp_path, old, new, where, what):
     with pytest.raises(ConfigError, match=re.escape(f"variant.yaml: {where}: ")) as error:
