@@ -680,7 +680,7 @@ def _check_command_signals(loader: _Loader, codec: _Catalog, outputs: Mapping[st
         ranged = lo is not None and hi is not None and hi > lo
         for value in (0.0, 1.0):  # ENABLE = 0 must go out as 0 (a clamp or a rounding must not make it "on")
             raw = (value - float(layout.offset)) / float(layout.scale)
-            if abs(raw - round(raw)) > 1e-9 or (ranged and not lo <= value <= hi):
+            if (not layout.is_float and abs(raw - round(raw)) > 1e-9) or (ranged and not lo <= value <= hi):
                 raise loader.fail(f"outputs.{role}.enable", f"{out.message}.{layout.name} cannot carry {value:g} "
                                                             "exactly (its scale, offset or range): ENABLE is 0 or 1")
     for (role, key), quantity in COMMAND_FIELDS.items():
@@ -694,6 +694,11 @@ def _check_command_signals(loader: _Loader, codec: _Catalog, outputs: Mapping[st
         if known.get(unit) != 1.0:
             raise loader.fail(where, f"unit {unit!r} of {out.message}.{layout.name} is not {si_unit!r}: the bridge "
                                      f"sends the {role} {key} in {si_unit} unconverted (fix the DBC's unit or scale)")
+        zero = -float(layout.offset) / float(layout.scale)  # the raw value of a command of 0
+        if not layout.is_float and (abs(zero - round(zero)) > 1e-9
+                                    or not layout.raw_minimum <= round(zero) <= layout.raw_maximum):
+            raise loader.fail(where, f"{out.message}.{layout.name} cannot carry a {role} {key} of 0 (its offset "
+                                     f"{layout.offset:g} at a scale of {layout.scale:g}): no command could be a zero")
         lo, hi = layout.minimum, layout.maximum
         if lo is None or hi is None or not hi > lo:  # no range given: the encoder's raw range holds
             continue

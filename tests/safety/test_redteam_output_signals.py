@@ -7,7 +7,8 @@ that disagrees must be refused at load time, naming the key, before any frame go
 - a throttle command given as a fraction (``[0|1] ""``): every command above 1 % is clamped to 1.0,
   full throttle on the wire for a 2 % request;
 - a throttle command whose range does not hold 0 (an offset of 5 %): the clamp turns "no throttle"
-  into 5 %, sent with ENABLE = 1 while the bridge brakes (throttle and brake together);
+  into 5 %, sent with ENABLE = 1 while the bridge brakes (throttle and brake together); or whose
+  raw range cannot carry 0 (the frame could not be encoded: none sent);
 - a brake command whose range ends below ``max_brake_pct``: SAFE_STOP and the stop escalation are
   clamped to the DBC's top (here 10 %: the car coasts);
 - an acceleration command in g: every value sent 9.8 times too large;
@@ -51,6 +52,8 @@ def _config(tmp_path, old: str, new: str, **safety: float):
          "outputs.throttle.command", "unit ''"),
         (THROTTLE, ' SG_ THROTTLE_PEDAL_CMD : 0|16@1+ (0.01,5) [5|100] "%" VEHICLE',
          "outputs.throttle.command", "0"),
+        (THROTTLE, ' SG_ THROTTLE_PEDAL_CMD : 0|16@1+ (0.01,5) [0|100] "%" VEHICLE',
+         "outputs.throttle.command", "of 0"),
         (BRAKE, ' SG_ BRAKE_PEDAL_CMD : 0|16@1+ (0.01,0) [0|10] "%" VEHICLE',
          "outputs.brake.command", "max_brake_pct"),
         (BRAKE, ' SG_ BRAKE_PEDAL_CMD : 0|16@1+ (0.01,0) [0|100] "bar" VEHICLE',
@@ -64,8 +67,8 @@ def _config(tmp_path, old: str, new: str, **safety: float):
         (' SG_ BRAKE_ENABLE : 16|1@1+ (1,0) [0|1] "" VEHICLE', ' SG_ BRAKE_ENABLE : 16|2@1+ (2,0) [0|6] "" VEHICLE',
          "outputs.brake.enable", "ENABLE is 0 or 1"),
     ],
-    ids=["throttle-fraction", "throttle-offset", "brake-short", "brake-bar", "accel-g", "accel-offset",
-         "enable-offset", "enable-scale"],
+    ids=["throttle-fraction", "throttle-offset", "throttle-raw-zero", "brake-short", "brake-bar", "accel-g",
+         "accel-offset", "enable-offset", "enable-scale"],
 )
 def test_a_command_signal_that_cannot_carry_what_the_bridge_sends_is_refused(tmp_path, old, new, where, what):
     with pytest.raises(ConfigError, match=re.escape(f"variant.yaml: {where}: ")) as error:
