@@ -185,3 +185,22 @@ def test_decode_rav4_log_checksums_and_speed(tmp_path, real_log, rav4_dbc):
     assert len(acc) == real_log.acc and len(spd) == real_log.speed
     assert {r["e2e"] for r in acc + spd} == {"OK"}
     assert len([r for r in table if r["speed"] != ""]) == real_log.wheel
+
+
+@pytest.mark.parametrize("first", ["garbage", "(1.0) can0 100#ZZ"])
+def test_decode_to_stdout_writes_nothing_before_a_bad_first_line(tmp_path, capsys, first):
+    """An unreadable log gives an error on stderr and no stdout at all (no lone CSV header)."""
+    log = tmp_path / "bad.log"
+    log.write_text(first + "\n")
+    assert main(["decode", str(log), "--config", str(REFERENCE_CONFIG)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert f"{log}:1:" in captured.err
+
+
+def test_decode_of_a_log_without_frames_is_the_header_alone(tmp_path, capsys):
+    log = tmp_path / "empty.log"
+    log.write_text("")
+    assert main(["decode", str(log), "--config", str(REFERENCE_CONFIG)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1 and out.startswith("timestamp,channel,message,")

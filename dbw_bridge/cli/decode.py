@@ -119,10 +119,14 @@ def _run(args: argparse.Namespace) -> int:
     frames = 0
     with open_batch_sources([args.log], ids, skip_bad_lines=args.skip_bad_lines, max_time_gap=gap,
                             channels=channels) as (batches, sources), _output(args.out) as out:
-        out.write(table.header)
+        header = table.header  # written with the first rows: a log that fails to parse prints nothing
         for batch in batches:
             frames += len(batch)
-            out.write(table.text(batch, receive(batch)))
+            rows = table.text(batch, receive(batch))
+            out.write(header)
+            header = ""
+            out.write(rows)
+        out.write(header)
         bad = sum(s.bad_lines for s in sources)
     log.info("%d frames decoded, %d bad lines skipped", frames, bad)
     for message, counts in sorted(receive.counts().items()):
