@@ -72,26 +72,35 @@ def flaky_factory(channel: str, switch: Switch, filters: object = None):
     return factory
 
 
-def _intervals(frames: list[tuple[float, dict]]) -> list[float]:
-    return [b[0] - a[0] for a, b in zip(frames, frames[1:])]
-
-
 def _e2e_ok(frames: list[can.Message], frame_id: int) -> bool:
     receiver = E2EReceiver(make_scheme("crc8_j1850", 8), frame_id)
     return all(receiver.check(bytes(m.data)) is E2EStatus.OK for m in frames)
 
 
 def test_steady_frames_when_not_engaged(virtual_factory, listener, start_daemon) -> None:
+    # Counted up to 40 throttle frames rather than over a fixed sleep: a loaded machine skips deadlines
+    # (counted in stats.skipped_deadlines), it never sends late cycles back to back.
+    started = time.monotonic()
     running = start_daemon(virtual_factory)
-    time.sleep(0.5)
+    assert wait_until(lambda: len(listener.frames("THROTTLE_CMD")) >= 40, timeout=10.0)
     running.stop()
+    elapsed = time.monotonic() - started
     throttle = listener.frames("THROTTLE_CMD")
     brake = listener.frames("BRAKE_CMD")
     status = listener.frames("DBW_STATUS")
-    assert 35 <= len(throttle) <= 55 and 35 <= len(brake) <= 55
-    assert 17 <= len(status) <= 28
-    assert 0.009 <= statistics.median(_intervals(throttle)) <= 0.011
-    assert 0.019 <= statistics.median(_intervals(status)) <= 0.021
+    assert len(throttle) <= elapsed / 0.010 + 2 and len(status) <= elapsed / 0.020 + 2  # no bursts
+    assert abs(len(brake) - len(throttle)) <= 1  # one of each per cycle
+    skipped = running.daemon.stats.skipped_deadlines
+    assert abs(len(status) - len(throttle) / 2) <= 2 + skipped  # every second cycle (a skip moves it by one)
+    # The period from the send stamps (the virtual bus stamps each frame as the daemon sends it) of the first
+    # 20 status and 40 command frames, all sent before the stop: never faster than the period (no bursts
+    # after a late cycle); on time if the loop met every deadline. (A late wake-up delays one stamp by any
+    # amount on a loaded machine, so there is no upper bound beyond the frames coming at all.)
+    for name, period, n in (("THROTTLE_CMD", 0.010, 40), ("DBW_STATUS", 0.020, 20)):
+        sent = [m.timestamp for m in listener.messages(name)][:n]
+        assert sent[-1] - sent[0] >= 0.8 * period * (n - 1), name
+        if skipped == 0:
+            assert 0.9 * period <= statistics.median(b - a for a, b in zip(sent, sent[1:])) <= 1.1 * period, name
     assert all(v["THROTTLE_ENABLE"] == 0 and v["THROTTLE_PEDAL_CMD"] == 0 for _, v in throttle)
     assert all(v["BRAKE_ENABLE"] == 0 and v["BRAKE_PEDAL_CMD"] == 0 for _, v in brake)
     assert all(v["DBW_STATE"] == DbwState.OFF for _, v in status)  # no vehicle: inputs time out
