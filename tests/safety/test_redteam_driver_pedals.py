@@ -12,8 +12,8 @@ from __future__ import annotations
 import re
 
 import pytest
-from paths import REFERENCE_DBC
-from reference_car import engaged, reference_document
+from dbc_variant import variant_document
+from reference_car import engaged
 
 from dbw_bridge.bridge import Bridge
 from dbw_bridge.config import ConfigError, config_from_mapping
@@ -30,13 +30,8 @@ PEDALS = {
 def _document(tmp_path, role: str, scale: str, top: str, unit: str):
     line, signal, _ = PEDALS[role]
     start = 0 if role == "driver_brake_pedal" else 8
-    text = REFERENCE_DBC.read_text(encoding="ascii")
-    assert line in text
-    dbc = tmp_path / "pedal.dbc"
-    dbc.write_text(text.replace(line, f' SG_ {signal} : {start}|8@1+ ({scale},0) [0|{top}] "{unit}" DBW_BRIDGE'),
-                   encoding="ascii")
-    doc = reference_document()
-    doc["dbc"] = str(dbc)
+    doc = variant_document(tmp_path, line, f' SG_ {signal} : {start}|8@1+ ({scale},0) [0|{top}] "{unit}" DBW_BRIDGE',
+                           "pedal.dbc")
     doc["inputs"][role] = {"message": "DRIVER_RPT", "signal": signal, "required": True, "unit": "%"}
     return doc
 

@@ -15,8 +15,8 @@ import re
 
 import cantools
 import pytest
-from paths import REFERENCE_DBC
-from reference_car import engaged, reference_document
+from dbc_variant import variant_document
+from reference_car import engaged
 
 from dbw_bridge.bridge import Bridge
 from dbw_bridge.config import ConfigError, config_from_mapping
@@ -33,13 +33,7 @@ SPEED = ' SG_ VEH_SPEED : 0|16@1+ (0.01,0) [0|655.35] "km/h" DBW_BRIDGE'
 
 
 def _doc(tmp_path, old: str, new: str) -> dict:
-    text = REFERENCE_DBC.read_text(encoding="ascii")
-    assert old in text
-    dbc = tmp_path / "moved.dbc"
-    dbc.write_text(text.replace(old, new), encoding="ascii")
-    doc = reference_document()
-    doc["dbc"] = str(dbc)
-    return doc
+    return variant_document(tmp_path, old, new, "moved.dbc")
 
 
 def test_a_command_signal_on_the_e2e_bytes_is_refused(tmp_path):

@@ -23,7 +23,7 @@ from __future__ import annotations
 import re
 
 import pytest
-from paths import REFERENCE_DBC
+from dbc_variant import variant_document
 from reference_car import DB, engaged, reference_document
 
 from dbw_bridge.bridge import Bridge
@@ -35,12 +35,7 @@ ACCEL = ' SG_ ACCEL_CMD : 24|16@1- (0.001,0) [-32.768|32.767] "m/s^2" VEHICLE'
 
 
 def _config(tmp_path, old: str, new: str, **safety: float):
-    text = REFERENCE_DBC.read_text(encoding="ascii")
-    assert old in text
-    dbc = tmp_path / "variant.dbc"
-    dbc.write_text(text.replace(old, new), encoding="ascii")
-    doc = reference_document()
-    doc["dbc"] = str(dbc)
+    doc = variant_document(tmp_path, old, new)
     doc["safety"] = dict(safety)
     return config_from_mapping(doc, "variant.yaml")
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import can
 import pytest
-from paths import REFERENCE_DBC
-from reference_car import DB, Harness, load_reference_config, protect, reference_document
+from dbc_variant import variant_document
+from reference_car import DB, Harness, load_reference_config, protect
 
 from dbw_bridge.bridge import Bridge
 from dbw_bridge.config import config_from_mapping
@@ -48,13 +48,7 @@ class SignedSpeedHarness(Harness):
 
 
 def _signed_config(tmp_path):
-    text = REFERENCE_DBC.read_text(encoding="ascii")
-    assert UNSIGNED in text
-    dbc = tmp_path / "signed_speed.dbc"
-    dbc.write_text(text.replace(UNSIGNED, SIGNED), encoding="ascii")
-    doc = reference_document()
-    doc["dbc"] = str(dbc)
-    return config_from_mapping(doc, "signed.yaml")
+    return config_from_mapping(variant_document(tmp_path, UNSIGNED, SIGNED, "signed_speed.dbc"), "signed.yaml")
 
 
 def _roll_back(h: Harness, signed: bool) -> list[tuple[float, float]]:
