@@ -437,14 +437,12 @@ class Bridge:
                 values = {"command": pedals.throttle_pct, "enable": enable}
             elif role == "brake":
                 values = {"command": pedals.brake_pct, "enable": enable}
-            elif role == "status":
+            else:  # status (config.OUTPUT_ROLES)
                 values = {"state": self._states[state.name]}  # type: ignore[index]
                 if "fault_flags" in tx.fields:
                     values["fault_flags"] = faults
                 if "accel_cmd" in tx.fields:
                     values["accel_cmd"] = pedals.accel_cmd
-            else:  # accel
-                values = {"command": pedals.accel_cmd}
             try:
                 msg = tx.frame(values, now)
             except Exception as error:  # noqa: BLE001  (send what can be sent)

@@ -97,8 +97,9 @@ OUTPUT_ROLES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "throttle": (("command", "enable"), ()),
     "brake": (("command", "enable"), ()),
     "status": (("state",), ("fault_flags", "accel_cmd")),
-    "accel": (("command",), ()),
 }
+# No acceleration command output: it would have no enable and no envelope (a vehicle would read the 0 m/s^2
+# sent while OFF as "hold this speed"). The request is reported in the status frame's ``accel_cmd``.
 
 #: The DBW_STATE names that a status output's state signal must be able to carry.
 STATE_NAMES = ("OFF", "READY", "ENGAGED", "SAFE_STOP", "FAULT")
@@ -653,7 +654,6 @@ OUTPUT_KEYS_EXTRA = ("message", "period")
 COMMAND_FIELDS: dict[tuple[str, str], str] = {
     ("throttle", "command"): "percent",
     ("brake", "command"): "percent",
-    ("accel", "command"): "accel",
     ("status", "accel_cmd"): "accel",
 }
 
