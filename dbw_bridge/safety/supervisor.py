@@ -141,8 +141,6 @@ class Supervisor:
         self._driver: dict[str, Any] = {}
         self._timeout = {role: cfg.timeout for role, cfg in config.inputs.items()}
         self._has_direction = "direction" in config.inputs
-        stop = config.inputs.get("stop_distance")
-        self._no_stop_at = stop.maximum if stop is not None and stop.maximum is not None else math.inf
         #: consecutive E2E rejects per frame id of the received messages (the bridge counts them)
         self.rejects: dict[int, int] = {}
         self._counter_clocks: list[CounterClock] = []
