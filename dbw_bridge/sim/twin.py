@@ -74,21 +74,20 @@ class VehicleFile:
 def sim_dead_time(dead_time_s: float, period_s: float = VEHICLE_PERIOD_S) -> float:
     """The simulator's ``*_dead_time_s`` that gives a measured (continuous-time) dead time.
 
-    The simulated vehicle steps its actuators once per ``period_s``: a
-    command waits whole steps, then the actuator's first-order lag moves at the
-    start of each step and holds over it, half a step ahead of a continuous
-    lag. So a parameter of ``k`` steps shows as ``k * period_s - period_s / 2``
-    from command frame to response; this returns the ``k`` step multiple
-    nearest to that.
+    The simulated vehicle holds over each ``period_s`` step its actuator's
+    first-order response at the step's end, half a step ahead of a continuous
+    lag on average. So a parameter ``d`` shows as ``d - period_s / 2`` from
+    command frame to response; this returns the measured value plus half a
+    step, unrounded: the simulator takes a dead time off its step grid as it
+    is (the command switches inside the step, :class:`~dbw_bridge.sim.vehicle_model.VehicleModel`).
     """
-    steps = math.floor(dead_time_s / period_s + 1.0 + 1e-9)
-    return max(0.0, round(steps * period_s, 9))
+    return max(0.0, round(dead_time_s + period_s / 2, 9))
 
 
 def measured_dead_time(sim_dead_time_s: float, period_s: float = VEHICLE_PERIOD_S) -> float:
     """The continuous-time dead time a simulated vehicle shows for its ``*_dead_time_s`` (inverse of
-    :func:`sim_dead_time`): whole steps, less half a step."""
-    return max(0.0, round(math.ceil(sim_dead_time_s / period_s - 1e-6) * period_s - period_s / 2, 9))
+    :func:`sim_dead_time`): less half a step (0 for less than that)."""
+    return max(0.0, round(sim_dead_time_s - period_s / 2, 9))
 
 
 def _unit_hint(key: str) -> str:

@@ -2,7 +2,9 @@
 
 One point mass on a road with a grade, pushed by a powertrain and held back
 by brakes, aerodynamic drag and rolling resistance. Both pedals reach their
-actuator through a dead time and a first-order lag. Speed is signed
+actuator through a dead time and a first-order lag (each step holds the
+lag's exact response at the step's end; a dead time need not be a whole
+number of steps: a command falling due inside a step switches there). Speed is signed
 (negative in reverse); brakes and rolling resistance act as friction, so
 they can hold the car at standstill on a hill (no rollback) but never push
 it backwards.
@@ -142,6 +144,24 @@ def _drive_force(p: VehicleParams, speed: float, throttle_pct: float, gear: Gear
     return direction * force
 
 
+def _lag_across(position: float, held: float, queue: deque[tuple[float, float]], t0: float, t1: float,
+                tau: float) -> tuple[float, float]:
+    """A first-order actuator's position at ``t1`` from ``position`` at ``t0`` when delayed commands fall due
+    inside the step: the exact response to each piece of the held command (``queue``: (due time, command),
+    the ones due before ``t1`` taken off). Returns (position, the command held at ``t1``).
+
+    With every command due on a step boundary this is the step's usual update; it runs only for the others.
+    """
+    t = t0
+    end = t1 - 1e-9
+    while queue and queue[0][0] < end:
+        due, command = queue.popleft()
+        position = held + (position - held) * math.exp(-(due - t) / tau) if tau > 0 else held
+        held, t = command, due
+    position = held + (position - held) * math.exp(-(t1 - t) / tau) if tau > 0 else held
+    return position, held
+
+
 def steady_state_accel(params: VehicleParams, speed: float, command_pct: float, grade: float = 0.0,
                        gear: Gear = Gear.DRIVE) -> float:
     """The model's acceleration [m/s^2] at ``speed`` once the actuators have settled on a command.
@@ -254,7 +274,8 @@ class VehicleModel:
         """Advance by ``dt`` [s] with pedal commands [%] (clipped to 0..100) held over the step.
 
         A command reaches its actuator after the dead time, then through the
-        first-order lag. ``gear`` (None: keep) takes effect at once; PARK locks
+        first-order lag (the exact response over the step, also when the
+        dead time ends inside it). ``gear`` (None: keep) takes effect at once; PARK locks
         the wheels at once (the pawl, assumed engaged only at standstill).
 
         :raises ValueError: ``dt`` not positive.
@@ -268,20 +289,33 @@ class VehicleModel:
         throttle_pct = 0.0 if throttle_pct < 0.0 else (100.0 if throttle_pct > 100.0 else throttle_pct)
         brake_pct = 0.0 if brake_pct < 0.0 else (100.0 if brake_pct > 100.0 else brake_pct)
 
-        # Dead time: a command issued at t applies from t + dead time on.
+        # Dead time: a command issued at t applies from t + dead time on. The actuator holds over the step
+        # its first-order response at the step's end; a command due inside the step (a dead time off the
+        # step grid) switches there, exactly (_lag_across), so a fractional dead time is simulated as it is.
         due = t0 + 1e-9
+        inside = t0 + dt - 1e-9
         queue = self._throttle_queue
         queue.append((t0 + p.throttle_dead_time_s, throttle_pct))
         while queue and queue[0][0] <= due:
             self._throttle_delayed = queue.popleft()[1]
+        throttle_switches = bool(queue) and queue[0][0] < inside
         queue = self._brake_queue
         queue.append((t0 + p.brake_dead_time_s, brake_pct))
         while queue and queue[0][0] <= due:
             self._brake_delayed = queue.popleft()[1]
+        brake_switches = bool(queue) and queue[0][0] < inside
         if abs(dt - self._alpha_dt) > 1e-12:
             self._set_alphas(dt)
-        self.throttle_pct += (self._throttle_delayed - self.throttle_pct) * self._alpha_throttle
-        self.brake_pct += (self._brake_delayed - self.brake_pct) * self._alpha_brake
+        if throttle_switches:
+            self.throttle_pct, self._throttle_delayed = _lag_across(
+                self.throttle_pct, self._throttle_delayed, self._throttle_queue, t0, t0 + dt, p.throttle_tau_s)
+        else:
+            self.throttle_pct += (self._throttle_delayed - self.throttle_pct) * self._alpha_throttle
+        if brake_switches:
+            self.brake_pct, self._brake_delayed = _lag_across(
+                self.brake_pct, self._brake_delayed, self._brake_queue, t0, t0 + dt, p.brake_tau_s)
+        else:
+            self.brake_pct += (self._brake_delayed - self.brake_pct) * self._alpha_brake
 
         v0 = self.speed
         self.time = t0 + dt

@@ -3,8 +3,8 @@
 The responses come from the simulator's own model (``synthetic_drive``: the
 :class:`VehicleModel` stepped every 10 ms, open loop, no CAN), so the truth is
 the model's :class:`VehicleParams`; the identification's dead times are the
-continuous-time ones the simulator shows (``measured_dead_time``: whole 10 ms
-steps less half a step).
+continuous-time ones the simulator shows (``measured_dead_time``: the parameter less half
+its 10 ms step).
 """
 
 from __future__ import annotations
@@ -198,7 +198,8 @@ def test_the_twin_holds_the_vehicles_parameters(clean):
     twin = twin_vehicle(clean)
     p = twin.params
     for key in ("throttle_dead_time_s", "brake_dead_time_s"):
-        assert getattr(p, key) == getattr(REFERENCE, key)  # back on the simulator's 10 ms steps
+        # the simulator's convention (the continuous-time value plus half its 10 ms step), unrounded
+        assert getattr(p, key) == pytest.approx(getattr(REFERENCE, key), abs=0.001)
     for key in ("throttle_tau_s", "brake_tau_s", "max_drive_force_n", "max_power_w", "creep_force_n",
                 "brake_gain_n_per_pct", "rolling_coeff", "drag_area_m2", "creep_fade_speed_mps"):
         assert getattr(p, key) == pytest.approx(getattr(REFERENCE, key), rel=0.005), key

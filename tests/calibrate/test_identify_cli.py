@@ -46,8 +46,9 @@ def test_calibrate_identify_writes_the_table_the_report_and_the_twin(drive: Path
     true = VehicleParams()
     assert twin.params.throttle_tau_s == pytest.approx(true.throttle_tau_s, rel=0.03)
     assert twin.params.brake_tau_s == pytest.approx(true.brake_tau_s, rel=0.03)
-    assert twin.params.throttle_dead_time_s == true.throttle_dead_time_s  # on the simulator's 10 ms steps
-    assert twin.params.brake_dead_time_s == true.brake_dead_time_s
+    # the simulator's convention (sim_dead_time: the continuous-time value plus half a step), unrounded
+    assert twin.params.throttle_dead_time_s == pytest.approx(true.throttle_dead_time_s, abs=0.004)
+    assert twin.params.brake_dead_time_s == pytest.approx(true.brake_dead_time_s, abs=0.004)
     found = json.loads((out / "report" / "identification.json").read_text())
     dead = found["parameters"]["throttle_dead_time_s"]
     assert dead["value"] == pytest.approx(measured_dead_time(true.throttle_dead_time_s), abs=0.004)

@@ -150,15 +150,16 @@ def _apparent_dead_time(params: VehicleParams) -> float:
     return shortfall - params.throttle_tau_s
 
 
-@pytest.mark.parametrize("dead_time", [0.02, 0.05, 0.08, 0.15, 0.18])
+@pytest.mark.parametrize("dead_time", [0.02, 0.05, 0.08, 0.15, 0.18, 0.0237, 0.1226, 0.1263])
 def test_the_simulators_dead_time_convention(dead_time: float) -> None:
-    """What the simulator shows for a parameter (measured), and back (sim_dead_time), on its 10 ms steps."""
+    """What the simulator shows for a parameter (measured), and back (sim_dead_time): half a step less, on its
+    10 ms steps or off them (a fractional dead time is simulated as it is, not rounded to a step)."""
     params = dataclasses.replace(VehicleParams(), throttle_dead_time_s=dead_time, throttle_tau_s=0.25)
     shown = _apparent_dead_time(params)
     assert shown == pytest.approx(measured_dead_time(dead_time), abs=2e-4)
-    assert sim_dead_time(shown) == pytest.approx(dead_time)
-    assert sim_dead_time(shown + 0.004) == pytest.approx(dead_time)  # the nearest step
-    assert sim_dead_time(shown - 0.004) == pytest.approx(dead_time)
+    assert measured_dead_time(dead_time) == pytest.approx(dead_time - VEHICLE_PERIOD_S / 2)
+    assert sim_dead_time(shown) == pytest.approx(dead_time, abs=2e-4)
+    assert sim_dead_time(measured_dead_time(dead_time)) == pytest.approx(dead_time)
 
 
 def test_the_twin_runs_on_the_simulated_vehicles_default_step() -> None:
