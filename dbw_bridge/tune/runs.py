@@ -130,9 +130,10 @@ def perturbed_twins(params: Any, uncertainty: Mapping[str, float], sigmas: float
     The two corners of the identification's uncertainty, every key with a
     standard error moved by ``sigmas`` of them: the car harder to drive
     (lags and dead times up, weaker drive and brakes, larger deadzones, more
-    drag and creep) and easier (the other way). A dead time lands on the
-    simulator's 10 ms step (rounded up), so a small increase is a whole
-    step. None without any standard error.
+    drag and creep) and easier (the other way). The simulator takes a dead
+    time off its 10 ms step as it is (:mod:`dbw_bridge.sim.vehicle_model`),
+    so each twin is 2 standard errors away, not a whole step. None without
+    any standard error.
     """
     keys = [k for k in _HARDER if uncertainty.get(k, 0.0) > 0.0]
     if not keys:
