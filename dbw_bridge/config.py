@@ -16,12 +16,14 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import random
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from dbw_bridge.codec import DbcCodec, MessageLayout, load_layouts
+from dbw_bridge.codec_layout import bit_positions
 from dbw_bridge.control.calibration import CalibrationTable
 from dbw_bridge.control.conf import LonControllerConf
 from dbw_bridge.data import find_config
@@ -95,8 +97,9 @@ OUTPUT_ROLES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "throttle": (("command", "enable"), ()),
     "brake": (("command", "enable"), ()),
     "status": (("state",), ("fault_flags", "accel_cmd")),
-    "accel": (("command",), ()),
 }
+# No acceleration command output: it would have no enable and no envelope (a vehicle would read the 0 m/s^2
+# sent while OFF as "hold this speed"). The request is reported in the status frame's ``accel_cmd``.
 
 #: The DBW_STATE names that a status output's state signal must be able to carry.
 STATE_NAMES = ("OFF", "READY", "ENGAGED", "SAFE_STOP", "FAULT")
@@ -367,8 +370,10 @@ def config_from_mapping(
     inputs = _load_inputs(loader, catalog, top.get("inputs"), safety, periods, cycle_time)
     outputs = _load_outputs(loader, catalog, top.get("outputs"), cycle_time)
     _check_roles(loader, inputs, outputs)
+    _check_command_signals(loader, catalog, outputs, safety)
     used = {i.message for i in inputs.values()} | {o.message for o in outputs.values()}
     messages = _load_messages(loader, catalog, top.get("messages"), used, periods)
+    _check_e2e_overlap(loader, catalog, messages, inputs, outputs)
     used |= set(messages)
     _check_acknowledgements(loader, top.get("acknowledge"), inputs, messages,
                             drives="throttle" in outputs or "brake" in outputs)
@@ -444,6 +449,11 @@ def _check_acknowledgements(loader: _Loader, section: Any, inputs: Mapping[str, 
     for r in reductions:
         log.warning("%s: safety reduction acknowledged (acknowledge.%s: %s): %s", loader.source, r.key, r.name,
                     r.detail)
+
+
+#: The driver's pedal inputs and the safety key of the threshold their override must be able to pass.
+_OVERRIDE_THRESHOLDS = {"driver_brake_pedal": "driver_brake_override_pct",
+                        "driver_throttle_pedal": "driver_throttle_override_pct"}
 
 
 def _load_inputs(
@@ -557,6 +567,11 @@ def _load_inputs(
                 lo, hi = min(mins), max(maxs)  # type: ignore[type-var]
                 if hi > lo:  # a [0|0] range in a DBC means "not given"
                     minimum, maximum = lo * factor, hi * factor
+        threshold = _OVERRIDE_THRESHOLDS.get(role)
+        if threshold is not None and maximum is not None and not maximum > getattr(safety, threshold):
+            raise loader.fail(where, f"the range of {message.name}.{signals[0]} ends at {maximum:g} %, not above "
+                                     f"safety.{threshold} {getattr(safety, threshold):g} %: the driver could never "
+                                     "take the car back (a fraction needs the DBC scaled to percent)")
         result[role] = InputConfig(
             role=role,
             message=message.name,
@@ -634,6 +649,66 @@ def _check_roles(loader: _Loader, inputs: Mapping[str, InputConfig], outputs: Ma
 
 
 OUTPUT_KEYS_EXTRA = ("message", "period")
+#: The output fields that carry a physical command: (role, field) -> quantity. The bridge sends them in
+#: SI units (percent, m/s^2), clamped into the signal's DBC range and never converted.
+COMMAND_FIELDS: dict[tuple[str, str], str] = {
+    ("throttle", "command"): "percent",
+    ("brake", "command"): "percent",
+    ("status", "accel_cmd"): "accel",
+}
+
+
+def _check_command_signals(loader: _Loader, codec: _Catalog, outputs: Mapping[str, OutputConfig],
+                           safety: SafetyConf) -> None:
+    """Refuse a command signal that cannot carry what the bridge sends (a DBC disagreeing with the bridge),
+    an ENABLE signal that cannot carry 0 and 1, and a throttle output without a brake output.
+
+    The unit must be the quantity's SI unit (a fraction, ``bar`` or ``g`` would multiply every command
+    on the wire), the DBC range must hold 0 (the clamp would turn "no throttle" into the range's
+    minimum, sent while braking), and a brake must reach ``max_brake_pct`` (else SAFE_STOP's brake is
+    clamped to less than the safety config asks for).
+    """
+    if "throttle" in outputs and "brake" not in outputs:
+        raise loader.fail("outputs.brake", "missing: a throttle output needs a brake output (SAFE_STOP brakes the "
+                                           "car to a stop; without one every stop would coast)")
+    for role in ("throttle", "brake"):
+        out = outputs.get(role)
+        if out is None:
+            continue
+        layout = codec.message(out.message).signal(out.signals["enable"])
+        lo, hi = layout.minimum, layout.maximum
+        ranged = lo is not None and hi is not None and hi > lo
+        for value in (0.0, 1.0):  # ENABLE = 0 must go out as 0 (a clamp or a rounding must not make it "on")
+            raw = (value - float(layout.offset)) / float(layout.scale)
+            if (not layout.is_float and abs(raw - round(raw)) > 1e-9) or (ranged and not lo <= value <= hi):
+                raise loader.fail(f"outputs.{role}.enable", f"{out.message}.{layout.name} cannot carry {value:g} "
+                                                            "exactly (its scale, offset or range): ENABLE is 0 or 1")
+    for (role, key), quantity in COMMAND_FIELDS.items():
+        out = outputs.get(role)
+        if out is None or key not in out.signals:
+            continue
+        where = f"outputs.{role}.{key}"
+        layout = codec.message(out.message).signal(out.signals[key])
+        si_unit, known = QUANTITIES[quantity]
+        unit = layout.unit or ""
+        if known.get(unit) != 1.0:
+            raise loader.fail(where, f"unit {unit!r} of {out.message}.{layout.name} is not {si_unit!r}: the bridge "
+                                     f"sends the {role} {key} in {si_unit} unconverted (fix the DBC's unit or scale)")
+        zero = -float(layout.offset) / float(layout.scale)  # the raw value of a command of 0
+        if not layout.is_float and (abs(zero - round(zero)) > 1e-9
+                                    or not layout.raw_minimum <= round(zero) <= layout.raw_maximum):
+            raise loader.fail(where, f"{out.message}.{layout.name} cannot carry a {role} {key} of 0 (its offset "
+                                     f"{layout.offset:g} at a scale of {layout.scale:g}): no command could be a zero")
+        lo, hi = layout.minimum, layout.maximum
+        if lo is None or hi is None or not hi > lo:  # no range given: the encoder's raw range holds
+            continue
+        if not lo <= 0.0 <= hi:
+            raise loader.fail(where, f"the range [{lo:g}|{hi:g}] of {out.message}.{layout.name} does not hold 0: "
+                                     f"a {role} {key} of 0 would be sent as {lo if lo > 0 else hi:g} {si_unit}")
+        if role == "brake" and hi < safety.max_brake_pct:
+            raise loader.fail(where, f"the range [{lo:g}|{hi:g}] of {out.message}.{layout.name} ends below "
+                                     f"safety.max_brake_pct {safety.max_brake_pct:g} %: a safe stop would be clamped "
+                                     f"to {hi:g} % (lower max_brake_pct, or fix the DBC)")
 
 
 def _load_outputs(loader: _Loader, codec: _Catalog, section: Any, cycle_time: float) -> dict[str, OutputConfig]:
@@ -674,6 +749,51 @@ def _load_outputs(loader: _Loader, codec: _Catalog, section: Any, cycle_time: fl
 
 
 MESSAGE_KEYS = ("e2e", "max_counter_delta", "options", "period")
+
+
+def _e2e_bits(scheme: Any, frame_id: int, length: int) -> int:
+    """The payload bits ``scheme`` writes (counter and checksum), as a little-endian bit mask.
+
+    Found by protecting seeded random payloads with every counter value: a checksum bit that never
+    changed in 64 frames has odds of 2**-64. Generic across the schemes and their options.
+    """
+    rng = random.Random(length)
+    modulus = scheme.counter_modulus
+    written = 0
+    for trial in range(64):
+        payload = bytearray(rng.getrandbits(8) for _ in range(length))
+        buf = bytearray(payload)
+        scheme.apply(frame_id, buf, trial % modulus if modulus else None)
+        written |= int.from_bytes(buf, "little") ^ int.from_bytes(payload, "little")
+    return written
+
+
+def _check_e2e_overlap(loader: _Loader, codec: _Catalog, messages: Mapping[str, MessageConfig],
+                       inputs: Mapping[str, InputConfig], outputs: Mapping[str, OutputConfig]) -> None:
+    """Refuse a mapped signal on the bits a message's E2E scheme writes: the scheme's positions come from
+    ``messages.<name>.options``, not from the DBC, and a DBC that puts COUNTER and CHECKSUM elsewhere
+    would have a command overwritten on the wire (or a checksum decoded as an input)."""
+    mapped: dict[str, list[tuple[str, str]]] = {}
+    for role, cfg in inputs.items():
+        for signal in cfg.signals:
+            mapped.setdefault(cfg.message, []).append((f"inputs.{role}.signal", signal))
+    for role, out in outputs.items():
+        for key, signal in out.signals.items():
+            mapped.setdefault(out.message, []).append((f"outputs.{role}.{key}", signal))
+    for name, pairs in mapped.items():
+        message = messages.get(name)
+        if message is None or message.e2e == "none":
+            continue
+        layout = codec.message(name)
+        scheme = make_scheme(message.e2e, layout.length, **message.e2e_options)
+        written = _e2e_bits(scheme, message.frame_id, layout.length)
+        for where, signal in pairs:
+            bits = bit_positions(layout.signal(signal), layout.length)
+            clash = sorted({b // 8 for b in bits if written >> b & 1})
+            if clash:
+                raise loader.fail(where, f"{name}.{signal} overlaps the bytes {', '.join(map(str, clash))} where its "
+                                         f"{message.e2e} scheme writes the counter and checksum: set "
+                                         f"messages.{name}.options to where the DBC puts them")
 
 
 def _load_messages(loader: _Loader, codec: _Catalog, section: Any, used: set[str],
