@@ -38,3 +38,15 @@ def test_a_checksum_only_scheme_on_a_message_without_safety_inputs_is_no_reducti
     doc["acknowledge"] = {"e2e_checksum_only": ["IMU_RPT"]}
     with pytest.raises(ConfigError, match=r"acknowledge\.e2e_checksum_only\[0\]: 'IMU_RPT': nothing to acknowledge"):
         config_from_mapping(doc, "x.yaml")
+
+
+def test_the_checksum_only_warning_names_every_input_it_carries_and_what_is_lost(caplog):
+    doc = reference_document()
+    doc["messages"]["VEHICLE_SPEED_RPT"] = {"e2e": "toyota"}
+    doc["acknowledge"] = {"e2e_checksum_only": ["VEHICLE_SPEED_RPT"]}
+    with caplog.at_level(logging.WARNING):
+        config_from_mapping(doc, "x.yaml")
+    assert [r.getMessage() for r in caplog.records if "safety reduction" in r.getMessage()] == [
+        "x.yaml: safety reduction acknowledged (acknowledge.e2e_checksum_only: VEHICLE_SPEED_RPT): "
+        "VEHICLE_SPEED_RPT carries speed, speed_valid with a checksum and no counter (e2e: toyota; a sender "
+        "stuck repeating its last frame keeps them fresh, a replayed frame is taken as new)"]
