@@ -376,7 +376,7 @@ def config_from_mapping(
     _check_e2e_overlap(loader, catalog, messages, inputs, outputs)
     used |= set(messages)
     _check_acknowledgements(loader, top.get("acknowledge"), inputs, messages,
-                            drives="throttle" in outputs or "brake" in outputs)
+                            drives="throttle" in outputs or "brake" in outputs, safety=safety)
 
     calibration_path = None
     calibration = None
@@ -425,7 +425,7 @@ def _message_periods(loader: _Loader, section: Any) -> dict[str, float]:
 
 
 def _check_acknowledgements(loader: _Loader, section: Any, inputs: Mapping[str, InputConfig],
-                            messages: Mapping[str, MessageConfig], drives: bool) -> None:
+                            messages: Mapping[str, MessageConfig], drives: bool, safety: SafetyConf) -> None:
     """Every safety reduction acknowledged (and every acknowledgement a real one); a warning for each."""
     section = loader.mapping(section, "acknowledge", ACKNOWLEDGE_KEYS)
     acknowledged: dict[str, list[str]] = {}
@@ -434,7 +434,7 @@ def _check_acknowledgements(loader: _Loader, section: Any, inputs: Mapping[str, 
         if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
             raise loader.fail(f"acknowledge.{key}", f"expected a list of names, got {names!r}")
         acknowledged[key] = names
-    reductions = find_reductions(inputs, messages, drives)
+    reductions = find_reductions(inputs, messages, drives, safety.direction_check)
     missing = unacknowledged(reductions, acknowledged)
     if missing:
         r = missing[0]

@@ -3,7 +3,8 @@
 A config that leaves a safety input without end-to-end protection (or with a
 checksum and no counter, which cannot tell a new frame from a repeated one),
 or makes one optional, or drives the pedals without any input telling the
-bridge that the driver brakes, reduces what the supervisor can detect. That is allowed
+bridge that the driver brakes, or switches a plausibility check off, reduces
+what the supervisor can detect. That is allowed
 (a real car's DBC may offer no checksum) but only with an acknowledgement in
 the config, naming each reduction::
 
@@ -11,6 +12,7 @@ the config, naming each reduction::
       e2e_none: [WHEEL_SPEEDS, GEAR_PACKET]    # messages carrying safety inputs, e2e: none
       e2e_checksum_only: [SPEED]               # ... with a scheme without a counter (e2e: toyota)
       optional_inputs: [pitch]                 # safety inputs with required: false (or absent)
+      checks_off: [direction_check]            # safety.direction_check: false
 
 and every start logs each acknowledged reduction as a warning.
 """
@@ -31,7 +33,7 @@ SAFETY_INPUTS = (
 #: At least one of these tells the bridge that the driver brakes (the override that matters most).
 DRIVER_BRAKE_INPUTS = ("brake_pressed", "driver_brake_pedal")
 #: The acknowledgement keys.
-KEYS = ("e2e_none", "e2e_checksum_only", "optional_inputs")
+KEYS = ("e2e_none", "e2e_checksum_only", "optional_inputs", "checks_off")
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,10 +46,12 @@ class Reduction:
     detail: str  # what is lost, for the error and the warning
 
 
-def find_reductions(inputs: Mapping[str, Any], messages: Mapping[str, Any], drives: bool) -> list[Reduction]:
+def find_reductions(inputs: Mapping[str, Any], messages: Mapping[str, Any], drives: bool,
+                    direction_check: bool = True) -> list[Reduction]:
     """Every reduction of a resolved config (``inputs``/``messages`` as in ``BridgeConfig``).
 
-    ``drives``: the config has pedal outputs (it can put throttle on a car).
+    ``drives``: the config has pedal outputs (it can put throttle on a car); ``direction_check``: the
+    safety config's switch of the direction-against-gear check.
     """
     found: list[Reduction] = []
     for name, message in messages.items():
@@ -73,6 +77,10 @@ def find_reductions(inputs: Mapping[str, Any], messages: Mapping[str, Any], driv
         found.append(Reduction("optional_inputs", "brake_pressed", "inputs",
                                "no driver brake input (brake_pressed or driver_brake_pedal): the bridge cannot "
                                "see the driver braking"))
+    if not direction_check and "direction" in inputs:
+        found.append(Reduction("checks_off", "direction_check", "safety.direction_check",
+                               "DIRECTION is not checked against the gear (a car rolling against its gear, or a "
+                               "wrong DIRECTION report, is not seen)"))
     return found
 
 
