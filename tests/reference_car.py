@@ -178,3 +178,15 @@ def cruising(config) -> Harness:
     h = Harness(Bridge(config))
     h.inputs.VEH_SPEED, h.inputs.DIRECTION, h.inputs.TARGET_SPEED = 36.0, 1, 10.0
     return h
+
+
+def load_with_reduction_warnings(doc: dict, caplog, source: str = "x.yaml"):
+    """``config_from_mapping(doc, source)`` and the safety-reduction warnings it logged."""
+    import logging
+
+    from dbw_bridge.config import config_from_mapping
+
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        config = config_from_mapping(doc, source)
+    return config, [r.getMessage() for r in caplog.records if "safety reduction" in r.getMessage()]

@@ -6,10 +6,8 @@ gateway stuck repeating its last frame keeps the input fresh for ever, and a rep
 
 from __future__ import annotations
 
-import logging
-
 import pytest
-from reference_car import reference_document
+from reference_car import load_with_reduction_warnings, reference_document
 
 from dbw_bridge.config import config_from_mapping
 from dbw_bridge.errors import ConfigError
@@ -22,10 +20,8 @@ def test_a_checksum_only_scheme_on_a_safety_input_needs_an_acknowledgement(caplo
                                           r"speed.* a checksum and no counter.*acknowledge\.e2e_checksum_only"):
         config_from_mapping(doc, "x.yaml")
     doc["acknowledge"] = {"e2e_checksum_only": ["VEHICLE_SPEED_RPT"]}
-    with caplog.at_level(logging.WARNING):
-        config = config_from_mapping(doc, "x.yaml")
+    config, warnings = load_with_reduction_warnings(doc, caplog)
     assert config.messages["VEHICLE_SPEED_RPT"].e2e == "toyota"
-    warnings = [r.getMessage() for r in caplog.records if "safety reduction" in r.getMessage()]
     assert len(warnings) == 1 and "acknowledge.e2e_checksum_only: VEHICLE_SPEED_RPT" in warnings[0]
 
 
@@ -44,9 +40,7 @@ def test_the_checksum_only_warning_names_every_input_it_carries_and_what_is_lost
     doc = reference_document()
     doc["messages"]["VEHICLE_SPEED_RPT"] = {"e2e": "toyota"}
     doc["acknowledge"] = {"e2e_checksum_only": ["VEHICLE_SPEED_RPT"]}
-    with caplog.at_level(logging.WARNING):
-        config_from_mapping(doc, "x.yaml")
-    assert [r.getMessage() for r in caplog.records if "safety reduction" in r.getMessage()] == [
+    assert load_with_reduction_warnings(doc, caplog)[1] == [
         "x.yaml: safety reduction acknowledged (acknowledge.e2e_checksum_only: VEHICLE_SPEED_RPT): "
         "VEHICLE_SPEED_RPT carries speed, speed_valid with a checksum and no counter (e2e: toyota; a sender "
         "stuck repeating its last frame keeps them fresh, a replayed frame is taken as new)"]

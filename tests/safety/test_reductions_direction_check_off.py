@@ -5,10 +5,8 @@ acknowledge."""
 
 from __future__ import annotations
 
-import logging
-
 import pytest
-from reference_car import reference_document
+from reference_car import load_with_reduction_warnings, reference_document
 
 from dbw_bridge.config import config_from_mapping
 from dbw_bridge.errors import ConfigError
@@ -21,10 +19,9 @@ def test_the_direction_check_off_needs_an_acknowledgement_and_warns(caplog):
                                           r"acknowledge\.checks_off"):
         config_from_mapping(doc, "x.yaml")
     doc["acknowledge"] = {"checks_off": ["direction_check"]}
-    with caplog.at_level(logging.WARNING):
-        config = config_from_mapping(doc, "x.yaml")
+    config, warnings = load_with_reduction_warnings(doc, caplog)
     assert config.safety.direction_check is False
-    assert [r.getMessage() for r in caplog.records if "safety reduction" in r.getMessage()] == [
+    assert warnings == [
         "x.yaml: safety reduction acknowledged (acknowledge.checks_off: direction_check): DIRECTION is not checked "
         "against the gear (a car rolling against its gear, or a wrong DIRECTION report, is not seen)"]
 
