@@ -187,7 +187,9 @@ def format_result(result: TuneResult, header: Sequence[str] = ()) -> str:
     for kind, w in result.work.items():
         lines.append(f"  {kind}: {w['runs']:.0f} runs, {w['sim_s']:.0f} s simulated")
     for r in result.rounds:
-        lines.append(f"  round {r.index}: step x{r.step:.3g}, {len(r.tried)} candidates, "
+        back = "" if not r.deferred else (f" ({len(r.deferred)} way(s) back tried last)" if r.deferred_tried
+                                          else f" ({len(r.deferred)} way(s) back left out)")
+        lines.append(f"  round {r.index}: step x{r.step:.3g}, {len(r.tried)} candidates{back}, "
                      f"{'improved' if r.improved else 'no improvement'}: {_cost_line(r.best_cost)}")
         for g in r.guarded:
             lines.append(f"    passed over: {g['key']} {g['value']} (improves the cost, fails {', '.join(g['failed'])})")

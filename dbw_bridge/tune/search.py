@@ -3,8 +3,11 @@
 Each round tries every searched key one step up and one step down from the
 best candidate so far (all of them at once, in parallel), then takes the best
 improving move, or all the improving keys' best moves together when that is
-better still. A round that improves nothing halves the step (in log scale:
-the factor's square root). Candidates the controller refuses (out of range,
+better still. The ways back of the last move (a key it changed, set back to
+its value before it) are tried only when nothing else improves: after a move of
+three keys or more they are new candidates, and they seldom win. A round that
+improves nothing, the ways back included, halves the step (in log scale: the
+factor's square root). Candidates the controller refuses (out of range,
 a hysteresis wider than its band) cost the most and run nothing. The search
 runs each cycle's first :attr:`TuneConf.search_duration_s`; the result is
 then run on every cycle whole, before and after, and on the perturbed twins.
@@ -48,7 +51,7 @@ from dbw_bridge.tune.conf import SEARCHABLE, TuneConf, get_key, with_values
 from dbw_bridge.tune.cost import WORST, Cost, cost_of, goal_misses
 from dbw_bridge.tune.runs import RunTask, perturbed_twins, run_task
 
-__all__ = ["Cycle", "TuneResult", "neighbours", "search", "tune"]
+__all__ = ["Cycle", "TuneResult", "neighbours", "round_moves", "search", "tune"]
 
 log = logging.getLogger(__name__)
 
@@ -114,6 +117,10 @@ class Round:
     guarded: list[dict[str, Any]] = field(default_factory=list)
     #: the search stopped after this round: the goals were met with the margin to spare
     stopped: bool = False
+    #: the ways back of the last move (:func:`round_moves`), {key, value}: left out of the round
+    deferred: list[dict[str, Any]] = field(default_factory=list)
+    #: nothing else improved, so the ways back were tried too (they are then in :attr:`tried`)
+    deferred_tried: bool = False
 
 
 @dataclass
@@ -204,8 +211,9 @@ class Evaluator:
         self.interrupted = False
         #: every task run so far, by task: its metrics (a task is never run twice)
         self.results: dict[RunTask, dict[str, Any] | None] = {}
-        #: every task the search used (an ordered set), and each run's share of its batch's wall seconds
-        self.used: dict[RunTask, None] = {}
+        #: every task the search used (in order), with the batch that first used it (:meth:`kind`), and each
+        #: run's share of its batch's wall seconds
+        self.used: dict[RunTask, str] = {}
         self.wall: dict[RunTask, float] = {}
         self.cycle_seconds: dict[str | None, float] = {c.path: c.seconds for c in self.cycles}
         #: the perturbed twins of the robustness check: (name, VehicleParams changes)
@@ -230,7 +238,10 @@ class Evaluator:
             duration = None
             if not whole and c.seconds > self.conf.search_duration_s:
                 duration = self.lead_in + self.conf.search_duration_s
-            out.append(dataclasses.replace(self.base, cycle=c.path, duration=duration, plot=plot, vehicle=vehicle,
+            # a cycle the search runs whole is also the guard's whole run: one task (with the plot samples,
+            # which cost nothing beside the run), so the guard never runs it a second time
+            out.append(dataclasses.replace(self.base, cycle=c.path, duration=duration,
+                                           plot=plot or duration is None, vehicle=vehicle,
                                            control=tuple(sorted(values.items()))))
         return out
 
@@ -304,7 +315,7 @@ class Evaluator:
                 self.results[task] = value
         if use:
             for task in tasks:
-                self.used.setdefault(task, None)
+                self.used.setdefault(task, name)
         return [self.results[task] for task in tasks]
 
     @property
@@ -340,13 +351,14 @@ class Evaluator:
         return self.cycle_seconds.get(task.cycle, self.conf.search_duration_s)
 
     def kind(self, task: RunTask) -> str:
-        """Which part of the work a task is (:attr:`work`): the search's shortened cycles (the candidates'
-        runs, which never ask for plot samples), the cost's cycles whole, the check scenarios; on a perturbed
+        """Which part of the work a task is (:attr:`work`): the search's candidates (first used by
+        :meth:`costs`; a cycle no longer than the search's duration runs whole there), the cost's cycles
+        whole (the guard, the before/after table, the robustness check), the check scenarios; on a perturbed
         twin or the twin itself."""
         if task.scenario != self.base.scenario:
             kind = "check scenarios"
-        elif not task.plot:
-            kind = "search (shortened cycles)"
+        elif self.used.get(task) == "tune-search":
+            kind = "search (the candidates' runs)"
         else:
             kind = "whole cycles"
         return kind + (", perturbed twin" if task.vehicle else "")
@@ -451,18 +463,38 @@ def moves_from(best: Values, conf: TuneConf, step: float) -> list[tuple[str, Any
     return [(key, value, {**best, key: value}) for key in conf.keys for value in neighbours(key, best[key], step)]
 
 
+Move = tuple[str, Any, Values]
+
+
+def round_moves(best: Values, before: Values | None, conf: TuneConf, step: float) -> tuple[list[Move], list[Move]]:
+    """A round's candidates from ``best`` (:func:`moves_from`), split into those tried first and the ways back:
+    the moves that set a key the last move changed (from ``before``; None: the last round took no move) back
+    to its value before it.
+
+    A key the last move improved seldom improves by going straight back, so its way back is tried only
+    when nothing else improves (:func:`search`): a round that takes no move has tried every move.
+    """
+    moves = moves_from(best, conf, step)
+    if before is None:
+        return moves, []
+    back = [m for m in moves if before[m[0]] != best[m[0]] and m[1] == before[m[0]]]
+    return [m for m in moves if m not in back], back
+
+
 def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambda text: None
            ) -> tuple[Values, Cost, Cost, list[Round]]:
     """The coordinate search from ``start`` (see the module docstring): (best, start's cost, best's cost, rounds).
 
     Before each guard the evaluator runs ahead (:meth:`Evaluator.prefetch`): the guard's runs together with
-    the next round's candidates from the move (or, in the last round, the final runs with it as the best),
-    which the search needs next whenever the guard takes the move. The moves taken are the same either way.
+    the next round's first candidates from the move (or, in the last round, the final runs with it as the
+    best), which the search needs next whenever the guard takes the move. The moves taken are the same
+    either way.
     """
     best = dict(start)
+    before: Values | None = None  # the best before the last move taken (None: the last round took none)
     step = conf.step_factor
     evaluator.costs([best])
-    evaluator.prefetch(best, [m[2] for m in moves_from(best, conf, step)] if conf.rounds else [],
+    evaluator.prefetch(best, [m[2] for m in round_moves(best, None, conf, step)[0]] if conf.rounds else [],
                        None if conf.rounds else (start, best))
     evaluator.limit_switches_to(best)
     start_cost = best_cost = evaluator.cost(best)
@@ -472,42 +504,26 @@ def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambd
                                            else ""))
     rounds: list[Round] = []
     for index in range(conf.rounds):
-        moves = moves_from(best, conf, step)
-        record = Round(index + 1, step)
-        costs = evaluator.costs([m[2] for m in moves])
-        record.tried = [{"key": k, "value": v, "cost": c} for (k, v, _), c in zip(moves, costs)]
-        improving = sorted((c, i) for i, c in enumerate(costs) if c < best_cost)
-        # the moves in the order they are taken: the best first (the combined move before it when that is
-        # better), each only when the check scenarios fail nothing new with it
-        order: list[tuple[Cost, str, Any, Values]] = [(c, moves[i][0], moves[i][1], moves[i][2])
-                                                      for c, i in improving]
-        first: dict[str, int] = {}
-        for _, i in improving:
-            first.setdefault(moves[i][0], i)
-        if len(first) > 1:
-            combined = {**best, **{moves[i][0]: moves[i][1] for i in first.values()}}
-            combined_cost = evaluator.costs([combined])[0]
-            record.tried.append({"key": "+".join(first), "value": None, "cost": combined_cost})
-            if combined_cost < order[0][0]:
-                order.insert(0, (combined_cost, "+".join(first), None, combined))
+        first_moves, back = round_moves(best, before, conf, step)
+        record = Round(index + 1, step, deferred=[{"key": k, "value": v} for k, v, _ in back])
         last = index + 1 == conf.rounds
-        for new_cost, key, value, new in order:
-            evaluator.prefetch(new, [] if last else [m[2] for m in moves_from(new, conf, step)],
-                               (start, new) if last else None)
-            failed = evaluator.guard(new)
-            if failed:
-                record.guarded.append({"key": key, "value": value, "failed": failed})
-                say(f"  {key} {value}: improves the cost but fails {', '.join(failed)}: passed over")
-                continue
-            best, best_cost = new, new_cost
-            record.improved = True
-            break
-        if not record.improved:
+        taken = _take_a_move(first_moves, best, best_cost, record, evaluator, conf, step, last, start, say)
+        if taken is None and back:
+            record.deferred_tried = True
+            taken = _take_a_move(back, best, best_cost, record, evaluator, conf, step, last, start, say)
+        if taken is None:
             step = math.sqrt(step)
+            before = None
+        else:
+            before, (best, best_cost) = best, taken
+            record.improved = True
         record.best, record.best_cost = dict(best), best_cost
         rounds.append(record)
         changed = ", ".join(f"{k} {start[k]}->{v}" for k, v in best.items() if start[k] != v) or "none"
-        say(f"round {index + 1}/{conf.rounds} (step x{record.step:.3g}, {len(moves)} candidates): "
+        tried = len(first_moves) + (len(back) if record.deferred_tried else 0)
+        deferred = "" if not back else (f", {len(back)} way(s) back tried last" if record.deferred_tried
+                                        else f", {len(back)} way(s) back left out")
+        say(f"round {index + 1}/{conf.rounds} (step x{record.step:.3g}, {tried} candidates{deferred}): "
             f"{best_cost.describe()}; changed: {changed}")
         if record.improved and not last and evaluator.meets_with_margin(best):
             record.stopped = True
@@ -515,6 +531,37 @@ def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambd
                 f"{conf.early_stop_margin:.0%} to spare (tune.early_stop)")
             break
     return best, start_cost, best_cost, rounds
+
+
+def _take_a_move(moves: Sequence[Move], best: Values, best_cost: Cost, record: Round, evaluator: Evaluator,
+                 conf: TuneConf, step: float, last: bool, start: Values, say: Say) -> tuple[Values, Cost] | None:
+    """Run ``moves`` and take the best improving one that the guard lets through (the combined move of every
+    improving key first when that is better still): (the new best, its cost), or None."""
+    costs = evaluator.costs([m[2] for m in moves])
+    record.tried += [{"key": k, "value": v, "cost": c} for (k, v, _), c in zip(moves, costs)]
+    improving = sorted((c, i) for i, c in enumerate(costs) if c < best_cost)
+    # the moves in the order they are taken: the best first (the combined move before it when that is
+    # better), each only when the check scenarios fail nothing new with it
+    order: list[tuple[Cost, str, Any, Values]] = [(c, moves[i][0], moves[i][1], moves[i][2]) for c, i in improving]
+    first: dict[str, int] = {}
+    for _, i in improving:
+        first.setdefault(moves[i][0], i)
+    if len(first) > 1:
+        combined = {**best, **{moves[i][0]: moves[i][1] for i in first.values()}}
+        combined_cost = evaluator.costs([combined])[0]
+        record.tried.append({"key": "+".join(first), "value": None, "cost": combined_cost})
+        if combined_cost < order[0][0]:
+            order.insert(0, (combined_cost, "+".join(first), None, combined))
+    for new_cost, key, value, new in order:
+        evaluator.prefetch(new, [] if last else [m[2] for m in round_moves(new, best, conf, step)[0]],
+                           (start, new) if last else None)
+        failed = evaluator.guard(new)
+        if failed:
+            record.guarded.append({"key": key, "value": value, "failed": failed})
+            say(f"  {key} {value}: improves the cost but fails {', '.join(failed)}: passed over")
+            continue
+        return new, new_cost
+    return None
 
 
 def cycle_list(conf: TuneConf) -> list[Cycle]:
