@@ -144,22 +144,50 @@ def _drive_force(p: VehicleParams, speed: float, throttle_pct: float, gear: Gear
     return direction * force
 
 
-def _lag_across(position: float, held: float, queue: deque[tuple[float, float]], t0: float, t1: float,
-                tau: float) -> tuple[float, float]:
-    """A first-order actuator's position at ``t1`` from ``position`` at ``t0`` when delayed commands fall due
-    inside the step: the exact response to each piece of the held command (``queue``: (due time, command),
-    the ones due before ``t1`` taken off). Returns (position, the command held at ``t1``).
+class _Actuator:
+    """One pedal's actuator: a command reaches it after ``dead_time`` [s], then through a first-order lag
+    (time constant ``tau`` [s]); :attr:`position` [%] is the lag's output.
 
-    With every command due on a step boundary this is the step's usual update; it runs only for the others.
+    Each step holds the lag's exact response at the step's end. A command falling due inside a step (a dead
+    time off the step grid) switches there, so a fractional dead time is simulated as it is;
+    with every command due on a step boundary the step is the plain update.
     """
-    t = t0
-    end = t1 - 1e-9
-    while queue and queue[0][0] < end:
-        due, command = queue.popleft()
-        position = held + (position - held) * math.exp(-(due - t) / tau) if tau > 0 else held
-        held, t = command, due
-    position = held + (position - held) * math.exp(-(t1 - t) / tau) if tau > 0 else held
-    return position, held
+
+    __slots__ = ("_alpha", "_alpha_dt", "dead_time", "held", "position", "queue", "tau")
+
+    def __init__(self, dead_time: float, tau: float, position: float = 0.0) -> None:
+        self.dead_time = dead_time
+        self.tau = tau
+        self.position = position
+        self.held = position  #: the command applied now, after the dead time [%]
+        self.queue: deque[tuple[float, float]] = deque()  #: (due time, command), in time order
+        self._alpha_dt = -1.0
+        self._alpha = 1.0
+
+    def advance(self, t0: float, dt: float, command: float) -> float:
+        """The position at ``t0 + dt`` with ``command`` issued at ``t0`` (due ``dead_time`` later)."""
+        queue = self.queue
+        queue.append((t0 + self.dead_time, command))
+        due = t0 + 1e-9
+        while queue and queue[0][0] <= due:
+            self.held = queue.popleft()[1]
+        t1 = t0 + dt
+        end = t1 - 1e-9
+        if not (queue and queue[0][0] < end):  # the usual step: the held command all through it
+            if abs(dt - self._alpha_dt) > 1e-12:
+                self._alpha_dt = dt
+                self._alpha = 1.0 - math.exp(-dt / self.tau) if self.tau > 0 else 1.0
+            self.position += (self.held - self.position) * self._alpha
+            return self.position
+        # a command due inside the step: the exact response to each piece of the held command
+        tau, position, held, t = self.tau, self.position, self.held, t0
+        while queue and queue[0][0] < end:
+            due, command = queue.popleft()
+            position = held + (position - held) * math.exp(-(due - t) / tau) if tau > 0 else held
+            held, t = command, due
+        self.position = position = held + (position - held) * math.exp(-(t1 - t) / tau) if tau > 0 else held
+        self.held = held
+        return position
 
 
 def steady_state_accel(params: VehicleParams, speed: float, command_pct: float, grade: float = 0.0,
@@ -214,16 +242,9 @@ class VehicleModel:
         self.speed = float(speed)
         self.accel = 0.0
         self.gear = Gear.parse(gear)
-        self.throttle_pct = 0.0  # actuator outputs (after dead time and lag)
-        self.brake_pct = float(brake_pct)
-        self._throttle_delayed = 0.0
-        self._brake_delayed = float(brake_pct)
-        self._throttle_queue: deque[tuple[float, float]] = deque()
-        self._brake_queue: deque[tuple[float, float]] = deque()
-        self._alpha_dt = -1.0
-        self._alpha_throttle = 1.0
-        self._alpha_brake = 1.0
         p = self.params
+        self._throttle = _Actuator(p.throttle_dead_time_s, p.throttle_tau_s)
+        self._brake = _Actuator(p.brake_dead_time_s, p.brake_tau_s, float(brake_pct))
         self._m = p.mass_kg
         self._mg = p.mass_kg * p.gravity_mps2
         self._k_drag = p.drag_coeff
@@ -232,6 +253,16 @@ class VehicleModel:
         self._brake_deadzone = p.brake_deadzone_pct
         self._grade_cache = (math.nan, 0.0, 0.0)  # grade, sin, cos
         self._pitch_cache = (math.nan, 0.0)  # grade, pitch [deg]
+
+    @property
+    def throttle_pct(self) -> float:
+        """Throttle actuator position [%], after dead time and lag."""
+        return self._throttle.position
+
+    @property
+    def brake_pct(self) -> float:
+        """Brake actuator position [%], after dead time and lag."""
+        return self._brake.position
 
     # -- grade --------------------------------------------------------------
 
@@ -264,12 +295,6 @@ class VehicleModel:
 
     # -- stepping -----------------------------------------------------------
 
-    def _set_alphas(self, dt: float) -> None:
-        p = self.params
-        self._alpha_dt = dt
-        self._alpha_throttle = 1.0 - math.exp(-dt / p.throttle_tau_s) if p.throttle_tau_s > 0 else 1.0
-        self._alpha_brake = 1.0 - math.exp(-dt / p.brake_tau_s) if p.brake_tau_s > 0 else 1.0
-
     def step(self, dt: float, throttle_pct: float, brake_pct: float, gear: Gear | int | None = None) -> None:
         """Advance by ``dt`` [s] with pedal commands [%] (clipped to 0..100) held over the step.
 
@@ -289,33 +314,9 @@ class VehicleModel:
         throttle_pct = 0.0 if throttle_pct < 0.0 else (100.0 if throttle_pct > 100.0 else throttle_pct)
         brake_pct = 0.0 if brake_pct < 0.0 else (100.0 if brake_pct > 100.0 else brake_pct)
 
-        # Dead time: a command issued at t applies from t + dead time on. The actuator holds over the step
-        # its first-order response at the step's end; a command due inside the step (a dead time off the
-        # step grid) switches there, exactly (_lag_across), so a fractional dead time is simulated as it is.
-        due = t0 + 1e-9
-        inside = t0 + dt - 1e-9
-        queue = self._throttle_queue
-        queue.append((t0 + p.throttle_dead_time_s, throttle_pct))
-        while queue and queue[0][0] <= due:
-            self._throttle_delayed = queue.popleft()[1]
-        throttle_switches = bool(queue) and queue[0][0] < inside
-        queue = self._brake_queue
-        queue.append((t0 + p.brake_dead_time_s, brake_pct))
-        while queue and queue[0][0] <= due:
-            self._brake_delayed = queue.popleft()[1]
-        brake_switches = bool(queue) and queue[0][0] < inside
-        if abs(dt - self._alpha_dt) > 1e-12:
-            self._set_alphas(dt)
-        if throttle_switches:
-            self.throttle_pct, self._throttle_delayed = _lag_across(
-                self.throttle_pct, self._throttle_delayed, self._throttle_queue, t0, t0 + dt, p.throttle_tau_s)
-        else:
-            self.throttle_pct += (self._throttle_delayed - self.throttle_pct) * self._alpha_throttle
-        if brake_switches:
-            self.brake_pct, self._brake_delayed = _lag_across(
-                self.brake_pct, self._brake_delayed, self._brake_queue, t0, t0 + dt, p.brake_tau_s)
-        else:
-            self.brake_pct += (self._brake_delayed - self.brake_pct) * self._alpha_brake
+        # Dead time then lag, each pedal exactly over the step (_Actuator)
+        throttle = self._throttle.advance(t0, dt, throttle_pct)
+        brake = self._brake.advance(t0, dt, brake_pct) - self._brake_deadzone
 
         v0 = self.speed
         self.time = t0 + dt
@@ -331,8 +332,7 @@ class VehicleModel:
             cache = self._grade_cache = (grade, math.sin(theta), math.cos(theta))
         _, sin_t, cos_t = cache
         m = self._m
-        active = _drive_force(p, v0, self.throttle_pct, self.gear) - self._mg * sin_t
-        brake = self.brake_pct - self._brake_deadzone
+        active = _drive_force(p, v0, throttle, self.gear) - self._mg * sin_t
         friction = (self._brake_gain * brake if brake > 0.0 else 0.0) + self._crr_mg * cos_t
         if v0 == 0.0:
             if -friction <= active <= friction:
