@@ -13,6 +13,7 @@ from dbw_bridge.tune.conf import SEARCHABLE, TuneConf, get_key, nested, with_val
 from dbw_bridge.tune.cost import WORST, Cost
 from dbw_bridge.tune.runs import perturbed_twins
 from dbw_bridge.tune.search import neighbours, search
+from tune_helpers import TaskRun
 
 
 def test_neighbours_step_by_the_factor_within_the_range_and_flip_switches():
@@ -172,16 +173,6 @@ def test_perturbed_twins_move_each_key_the_way_that_makes_the_car_harder_or_easi
                 [1][1]) == {"brake_deadzone_pct": 0.0}  # never below 0
 
 
-class _Outcome:
-    def __init__(self, value):
-        self.value, self.error = value, None
-
-
-class _TaskRun:
-    def __init__(self, values):
-        self.outcomes, self.interrupted = [_Outcome(v) for v in values], False
-
-
 def test_a_move_that_misses_a_goal_on_a_whole_cycle_the_start_meets_is_refused_and_its_runs_reused():
     """The shortened cycles can hide pedal switches of the whole ones: the guard runs the cycles whole (the
     before/after table's runs, remembered) and refuses a move that adds a missed goal there; a goal the start
@@ -198,7 +189,7 @@ def test_a_move_that_misses_a_goal_on_a_whole_cycle_the_start_meets_is_refused_a
             band = dict(t.control)["pedal_switch_band"]
             out.append({"error": None, "speed_rmse_kmh": 0.3, "band_violation_s": 0.0, "overlap_cycles": 0,
                         "pedal_switches_per_min": 0.6 / band if t.duration is None else 4.0})
-        return _TaskRun(out)
+        return TaskRun(out)
 
     conf = TuneConf(keys=("pedal_switch_band",))
     ev = Evaluator(run, RunTask("s", None, None, "c", "v"), LonControllerConf(), [Cycle("udds", "u.csv", 1370.0)],
@@ -234,7 +225,7 @@ def test_meeting_the_goals_with_margin_is_judged_on_the_whole_cycles():
     from dbw_bridge.tune.search import Cycle, Evaluator
 
     def run(fn, tasks, name, progress=None):
-        return _TaskRun([_goal_runs(0.3 * dict(t.control)["pedal_switch_band"] / 0.15, 5.0) for t in tasks])
+        return TaskRun([_goal_runs(0.3 * dict(t.control)["pedal_switch_band"] / 0.15, 5.0) for t in tasks])
 
     def evaluator(**conf):
         return Evaluator(run, RunTask("s", None, None, "c", "v"), LonControllerConf(),
@@ -259,7 +250,7 @@ def test_running_ahead_fills_the_other_worker_while_the_whole_cycle_runs_and_nev
 
     def run(fn, tasks, name, progress=None):
         batches.append([(t.duration, dict(t.control)["pedal_switch_band"]) for t in tasks])
-        return _TaskRun([_goal_runs(0.2, 3.0) for _ in tasks])
+        return TaskRun([_goal_runs(0.2, 3.0) for _ in tasks])
 
     candidates = [{"pedal_switch_band": round(0.06 + 0.01 * i, 3)} for i in range(10)]
     for workers, ahead in ((2, 7), (1, 0)):

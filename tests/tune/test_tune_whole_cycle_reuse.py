@@ -6,16 +6,7 @@ from dbw_bridge.control.conf import LonControllerConf
 from dbw_bridge.tune.conf import TuneConf
 from dbw_bridge.tune.runs import RunTask
 from dbw_bridge.tune.search import Cycle, Evaluator
-
-
-class _Outcome:
-    def __init__(self, value):
-        self.value, self.error = value, None
-
-
-class _TaskRun:
-    def __init__(self, values):
-        self.outcomes, self.interrupted = [_Outcome(v) for v in values], False
+from tune_helpers import TaskRun
 
 
 def test_the_guard_reuses_the_search_run_of_a_cycle_shorter_than_the_search_duration():
@@ -23,7 +14,7 @@ def test_the_guard_reuses_the_search_run_of_a_cycle_shorter_than_the_search_dura
 
     def run(fn, tasks, name, progress=None):
         ran.extend((t.cycle, t.duration, t.plot) for t in tasks)
-        return _TaskRun([{"error": None, "speed_rmse_kmh": 0.2, "band_violation_s": 0.0, "overlap_cycles": 0,
+        return TaskRun([{"error": None, "speed_rmse_kmh": 0.2, "band_violation_s": 0.0, "overlap_cycles": 0,
                           "pedal_switches_per_min": 3.0, "sim_seconds": 150.0 if t.cycle == "urban.csv" else 1370.0,
                           "plot": {"t": [0.0]} if t.plot else None} for t in tasks])
 

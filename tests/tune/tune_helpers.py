@@ -1,5 +1,5 @@
-"""Inputs for the tuning tests: a short cycle, a twin with standard errors, a badly tuned config
-(import as ``from tune_helpers import ...``)."""
+"""Inputs for the tuning tests: a short cycle, a twin with standard errors, a badly tuned config, a runner's
+answer (import as ``from tune_helpers import ...``)."""
 
 from __future__ import annotations
 
@@ -58,3 +58,15 @@ def config(folder: Path, control: dict | None = None) -> Path:
     path = folder / "bad.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
+
+
+class _Outcome:
+    def __init__(self, value):
+        self.value, self.error = value, None
+
+
+class TaskRun:
+    """What a fleet runner returns (:class:`dbw_bridge.fleet.engine.TaskRun`'s shape): every task finished."""
+
+    def __init__(self, values):
+        self.outcomes, self.interrupted = [_Outcome(v) for v in values], False
