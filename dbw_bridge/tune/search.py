@@ -477,7 +477,9 @@ def round_moves(best: Values, before: Values | None, conf: TuneConf, step: float
     moves = moves_from(best, conf, step)
     if before is None:
         return moves, []
-    back = [m for m in moves if before[m[0]] != best[m[0]] and m[1] == before[m[0]]]
+    # values are kept to 4 significant digits (_round), so the way back may miss the old value by one unit in
+    # the last digit (0.07812 / 1.6 * 1.6 = 0.07811); a step is at least 1 % (TuneConf.step_factor)
+    back = [m for m in moves if before[m[0]] != best[m[0]] and math.isclose(m[1], before[m[0]], rel_tol=1e-3)]
     return [m for m in moves if m not in back], back
 
 

@@ -60,6 +60,16 @@ def test_the_ways_back_are_the_moves_that_set_a_key_the_last_move_changed_back()
     assert back == [] and len(first) == 6
 
 
+def test_a_way_back_that_misses_the_old_value_in_its_last_kept_digit_is_still_the_way_back():
+    conf = TuneConf(keys=(C,), step_factor=1.6)
+    first, back = round_moves({C: 0.04882}, {C: 0.07812}, conf, 1.6)  # 0.04882 * 1.6 keeps as 0.07811
+    assert [(k, v) for k, v, _ in back] == [(C, 0.07811)] and [(k, v) for k, v, _ in first] == [(C, 0.03051)]
+    # the lead turned on at 0.25: its step down to 0.1562 goes on, only 0 would be the way back
+    first, back = round_moves({"feedforward_lead_time": 0.25}, {"feedforward_lead_time": 0.0},
+                              TuneConf(keys=("feedforward_lead_time",), step_factor=1.6), 1.6)
+    assert back == [] and [v for _, v, _ in first] == [0.4, 0.1562]
+
+
 def _round_one() -> dict[tuple[float, ...], float]:
     """From START, each key up alone improves, all three together more: the combined move to MOVED wins."""
     return {(1.0, 2.0, 0.5): 0.50, (2.0, 2.0, 0.5): 0.45, (1.0, 4.0, 0.5): 0.45, (1.0, 2.0, 1.0): 0.45,
