@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import random
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -751,23 +750,6 @@ def _load_outputs(loader: _Loader, codec: _Catalog, section: Any, cycle_time: fl
 MESSAGE_KEYS = ("e2e", "max_counter_delta", "options", "period")
 
 
-def _e2e_bits(scheme: Any, frame_id: int, length: int) -> int:
-    """The payload bits ``scheme`` writes (counter and checksum), as a little-endian bit mask.
-
-    Found by protecting seeded random payloads with every counter value: a checksum bit that never
-    changed in 64 frames has odds of 2**-64. Generic across the schemes and their options.
-    """
-    rng = random.Random(length)
-    modulus = scheme.counter_modulus
-    written = 0
-    for trial in range(64):
-        payload = bytearray(rng.getrandbits(8) for _ in range(length))
-        buf = bytearray(payload)
-        scheme.apply(frame_id, buf, trial % modulus if modulus else None)
-        written |= int.from_bytes(buf, "little") ^ int.from_bytes(payload, "little")
-    return written
-
-
 def _check_e2e_overlap(loader: _Loader, codec: _Catalog, messages: Mapping[str, MessageConfig],
                        inputs: Mapping[str, InputConfig], outputs: Mapping[str, OutputConfig]) -> None:
     """Refuse a mapped signal on the bits a message's E2E scheme writes: the scheme's positions come from
@@ -786,7 +768,7 @@ def _check_e2e_overlap(loader: _Loader, codec: _Catalog, messages: Mapping[str, 
             continue
         layout = codec.message(name)
         scheme = make_scheme(message.e2e, layout.length, **message.e2e_options)
-        written = _e2e_bits(scheme, message.frame_id, layout.length)
+        written = scheme.writes
         for where, signal in pairs:
             bits = bit_positions(layout.signal(signal), layout.length)
             clash = sorted({b // 8 for b in bits if written >> b & 1})

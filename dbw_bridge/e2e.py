@@ -115,6 +115,10 @@ class E2EScheme:
     #: as :attr:`check`. None: :class:`E2ESender` and :class:`E2EReceiver` use ``apply``/``check``.
     sealer: Callable[[int], Callable[[Bytes, int | None], bytes]] | None = None
     checker: Callable[[int], Callable[[Bytes], E2EStatus]] | None = None
+    #: The payload bits :attr:`apply` writes (counter, checksum, profile 1's Data ID nibble) as a mask over
+    #: the frame read as a little-endian integer (bit ``8*i + j`` is bit ``j`` of byte ``i``): a mapped signal
+    #: must not use them (checked by the config loader).
+    writes: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -221,7 +225,8 @@ def _build_crc8_j1850(dlc: int, *, checksum_byte: int | None = None,
         return check_id
 
     return E2EScheme("crc8_j1850", dlc, 16, compute, apply, check, counter,
-                     MappingProxyType({"checksum_byte": cks, "counter_byte": ctr}), sealer, checker)
+                     MappingProxyType({"checksum_byte": cks, "counter_byte": ctr}), sealer, checker,
+                     writes=0xFF << 8 * cks | 0x0F << 8 * ctr)
 
 
 def _build_toyota(dlc: int) -> E2EScheme:
@@ -248,7 +253,8 @@ def _build_toyota(dlc: int) -> E2EScheme:
     def counter(data: Bytes) -> int | None:
         return None
 
-    return E2EScheme("toyota", dlc, None, compute, apply, check, counter, MappingProxyType({}))
+    return E2EScheme("toyota", dlc, None, compute, apply, check, counter, MappingProxyType({}),
+                     writes=0xFF << 8 * last)
 
 
 # --- AUTOSAR E2E profiles 1, 2 and 5 ---------------------------------------------
@@ -378,7 +384,8 @@ def _build_autosar_p01(dlc: int, *, data_id: int | None = None, data_id_mode: st
     if nib_at is not None:
         options["data_id_nibble_offset"] = nib_at
     check = _checks(name, dlc, compute, lambda data: data[crc_byte], header_ok)
-    return E2EScheme(name, dlc, 15, compute, apply, check, counter, MappingProxyType(options))
+    writes = 0xFF << crc_at | 0x0F << ctr_at | (0x0F << nib_at if nib_at is not None else 0)
+    return E2EScheme(name, dlc, 15, compute, apply, check, counter, MappingProxyType(options), writes=writes)
 
 
 def _build_autosar_p02(dlc: int, *, data_id_list: Sequence[int] | None = None,
@@ -415,7 +422,7 @@ def _build_autosar_p02(dlc: int, *, data_id_list: Sequence[int] | None = None,
 
     check = _checks(name, dlc, compute, lambda data: data[0])
     return E2EScheme(name, dlc, 16, compute, apply, check, counter,
-                     MappingProxyType({"data_id_list": ids, "data_length": length}))
+                     MappingProxyType({"data_id_list": ids, "data_length": length}), writes=0x0FFF)
 
 
 def _build_autosar_p05(dlc: int, *, data_id: int | None = None, offset: int = 0,
@@ -452,7 +459,8 @@ def _build_autosar_p05(dlc: int, *, data_id: int | None = None, offset: int = 0,
 
     check = _checks(name, dlc, compute, lambda data: data[at] | data[at + 1] << 8)
     return E2EScheme(name, dlc, 256, compute, apply, check, counter,
-                     MappingProxyType({"data_id": data_id, "offset": 8 * at, "data_length": length}))
+                     MappingProxyType({"data_id": data_id, "offset": 8 * at, "data_length": length}),
+                     writes=0xFFFFFF << 8 * at)
 
 
 def _build_none(dlc: int | None = None) -> E2EScheme:
