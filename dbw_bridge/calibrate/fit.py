@@ -33,7 +33,7 @@ import numpy as np
 from dbw_bridge.calibrate.conf import CalibrationConf
 from dbw_bridge.calibrate.errors import CalibrationDataError
 from dbw_bridge.calibrate.extract import Extracted, Segment
-from dbw_bridge.control.calibration import CalibrationTable
+from dbw_bridge.control.calibration import CalibrationError, CalibrationTable
 from dbw_bridge.control.filters import lpf_coefficients
 from dbw_bridge.physics import GRAVITY
 
@@ -400,8 +400,9 @@ def _fit_rows(cells: Cells, covered: np.ndarray, conf: CalibrationConf
 def fit_table(data: Extracted, conf: CalibrationConf | None = None, source: str = "<calibration>") -> FitResult:
     """Fit a table to extracted logs (see the module docstring for the steps).
 
-    :raises CalibrationDataError: too little steady data, or data at a single
-        speed; the message names what is missing.
+    :raises CalibrationDataError: too little steady data, data at a single
+        speed, or a speed row without brake data (a table that cannot brake is
+        refused); the message names what is missing.
     """
     conf = conf or CalibrationConf()
     dt = conf.sample_period_s
@@ -459,7 +460,12 @@ def fit_table(data: Extracted, conf: CalibrationConf | None = None, source: str 
             f"{source}: data at a single speed only: only {', '.join(have)} has two or more "
             f"cells with {conf.min_samples_per_cell} steady samples; a table needs at least two such speed rows: "
             "drive the calibration at several speeds")
-    table = CalibrationTable.from_points(points, source=source)
+    try:
+        table = CalibrationTable.from_points(points, source=source)
+    except CalibrationError as error:
+        # the rows are strictly monotonic by construction: what the table refuses is a row that cannot brake
+        raise CalibrationDataError(f"{error}; drive brake steps (negative commands) at every speed of the "
+                                   "calibration") from error
 
     # residuals: every steady sample in a covered cell against its row's fit at the sample's command
     si = np.searchsorted(cells.speed_edges, speed, side="right") - 1

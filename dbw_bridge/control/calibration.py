@@ -11,7 +11,14 @@ Validation at load refuses tables that would drive the car wrongly: empty,
 non-finite values, duplicate points, rows of fewer than two points, and
 commands that do not strictly increase with acceleration along a row (a map
 that asks for less pedal to accelerate harder, or has a flat stretch with no
-authority; Autoware refuses such maps too).
+authority; Autoware refuses such maps too). It also refuses a table that
+cannot brake: every row's lowest acceleration must be a deceleration (below 0)
+and its command there a brake (below 0). The controller picks the pedal from
+the row's zero crossing (the coast acceleration); a row without a brake
+command has none, so a deceleration inside the row was looked up as throttle
+(the reference table shifted by +100 % gave 80 % of throttle to a car asked to
+slow down at 1 m/s^2). A row that cannot command throttle is accepted with a warning: the
+car then only coasts or brakes there, slower than asked, which is no hazard.
 """
 
 from __future__ import annotations
@@ -84,6 +91,31 @@ def _accel_range(low: _Row, high: _Row, w: float) -> tuple[float, float]:
             low.accels[-1] + (high.accels[-1] - low.accels[-1]) * w)
 
 
+def _check_pedal_authority(rows: list[_Row], source: str) -> None:
+    """Refuse a row that cannot brake; warn about rows that cannot command throttle.
+
+    Run after every row is known to be well formed (sorted, strictly increasing), so a
+    row's first point is its strongest deceleration and lowest command.
+    """
+    for row in rows:
+        accel, command = row.accels[0], row.commands[0]
+        if not accel < 0.0:
+            raise CalibrationError(
+                f"{source}: row at speed {row.speed:g} m/s covers no deceleration: its lowest acceleration "
+                f"is {accel:g} m/s^2 (command {command:g} %); every row needs a negative acceleration with "
+                "a brake command, so the controller can slow the car at every speed")
+        if not command < 0.0:
+            raise CalibrationError(
+                f"{source}: row at speed {row.speed:g} m/s has no brake command: at its strongest "
+                f"deceleration, {accel:g} m/s^2, the command is {command:g} % (a brake is negative); "
+                "the controller would give throttle where it should brake")
+    no_throttle = [row.speed for row in rows if not row.commands[-1] > 0.0]
+    if no_throttle:
+        log.warning(
+            "calibration table %s has no throttle command in its row(s) at %s m/s: there the car can only "
+            "coast or brake", source, ", ".join(f"{v:g}" for v in no_throttle))
+
+
 class CalibrationTable:
     """Pedal command for a (speed, acceleration) pair, and the inverse for tools.
 
@@ -103,8 +135,9 @@ class CalibrationTable:
         """Build from ``(speed_mps, accel_mps2, command_pct)`` points in any order.
 
         :raises CalibrationError: empty table, NaN or infinite value, duplicate
-            point, a row with fewer than two points, or a command that does
-            not strictly increase with acceleration along a row.
+            point, a row with fewer than two points, a command that does
+            not strictly increase with acceleration along a row, or a row
+            whose lowest acceleration is no deceleration or has no brake command.
         """
         by_speed: dict[float, dict[float, float]] = {}
         count = 0
@@ -141,6 +174,7 @@ class CalibrationTable:
                         f"{source}: row at speed {speed} m/s: command must strictly increase "
                         f"with acceleration, but {a0} m/s^2 -> {c0} % and {a1} m/s^2 -> {c1} %")
             rows.append(_Row(speed, accels, commands))
+        _check_pedal_authority(rows, source)
         return cls(rows, source)
 
     @classmethod

@@ -208,7 +208,7 @@ def test_fit_table_recovers_a_known_map():
 
 
 def test_fit_table_makes_a_noisy_non_monotonic_row_strictly_monotonic():
-    conf = CalibrationConf(speed_bin_edges_mps=(0.0, 4.0, 8.0), command_bins_pct=(0.0, 2.0, 4.0, 6.0),
+    conf = CalibrationConf(speed_bin_edges_mps=(0.0, 4.0, 8.0), command_bins_pct=(-2.0, 0.0, 2.0, 4.0, 6.0),
                            delay_s=0.0, min_samples_per_cell=10)
     data = _synthetic((2.0, 6.0), conf.command_bins_pct, noise=0.0, delay_s=0.0)
     data.segments[0].accel[:] = np.where(data.segments[0].command == 2.0, -0.5, -0.1)  # a dip at 2 %
