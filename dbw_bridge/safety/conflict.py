@@ -8,9 +8,15 @@ such frame.
 
 Our own frames coming back are not a conflict. The test is byte identity with
 one of the last :data:`ECHO_DEPTH` frames the bridge built for that ID (the
-counter and checksum make every frame of a 16-frame window distinct). That
+counter and checksum make every frame of a 16-frame window distinct), and
+order: a bus echoes our frames in the order we sent them, once each, so an
+echo takes the oldest frame it matches and every frame before it out of the
+history (their echoes were lost, or the frames never went out). A copy of a
+frame no newer than one already echoed is then a replay: a conflict. That
 covers python-can's ``receive_own_messages`` on every interface and the
-virtual bus. ``msg.is_rx`` is deliberately not used: SocketCAN (and so
+virtual bus; on a bus that does not echo, the first copy of one of the last
+frames still cannot be told from a late echo (docs/safety.md, "Limits").
+``msg.is_rx`` is deliberately not used: SocketCAN (and so
 python-can) marks every frame created on the local host as not received
 (``MSG_DONTROUTE``), a frame from another process on the same machine, such
 as a ``canplayer``, included.
@@ -52,12 +58,21 @@ class TxConflictMonitor:
         return self._recent[key]
 
     def received(self, key: int, data: bytes | bytearray, now: float) -> bool:
-        """A frame with one of our IDs arrived; True when it is a conflict, False for our own echo."""
-        if bytes(data) in self._recent[key]:
-            return False  # the bridge counts echoes and conflicts (BridgeStats)
-        self.last_at = now
-        self.last_id = key & ~EXTENDED
-        return True
+        """A frame with one of our IDs arrived; True when it is a conflict, False for our own echo.
+
+        Our echo is the oldest of the last frames built that it matches; that frame and the ones before it
+        leave the history, so a second copy of it, or of an earlier frame, is a conflict.
+        """
+        recent = self._recent[key]
+        try:
+            position = recent.index(data)
+        except ValueError:
+            self.last_at = now
+            self.last_id = key & ~EXTENDED
+            return True
+        for _ in range(position + 1):
+            recent.popleft()
+        return False  # the bridge counts echoes and conflicts (BridgeStats)
 
     def faulted(self, now: float) -> bool:
         """Whether a conflicting frame arrived less than ``fault_hold`` ago."""

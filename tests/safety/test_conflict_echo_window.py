@@ -1,7 +1,8 @@
-"""The echo limit of docs/safety.md ("Limits"): a replay of the bridge's last engaged throttle frame is
-taken as our own echo for the 8 frames (``ECHO_DEPTH``, 80 ms at the reference car's 10 ms cycle) the
-bridge builds after it, and is a transmit-ID conflict from the 8th on. Its E2E counter is then 1 to 7
-behind the one the actuator saw last (9 to 15 ahead modulo 16). Driven with the scripted reference car
+"""The echo limit of docs/safety.md ("Limits") on a shell that does not echo: a replay of the bridge's last
+engaged throttle frame within the 8 frames (``ECHO_DEPTH``, 80 ms at the reference car's 10 ms cycle) the
+bridge builds after it is taken as our own echo once, and every copy after it is a transmit-ID conflict
+(an echo comes back once; session 8 closed the rest of the window, tests/safety/test_conflict_echo_order.py).
+Its E2E counter is 1 to 7 behind the one the actuator saw last (9 to 15 ahead modulo 16). Driven with the scripted reference car
 (cantools, bitwise CRC); the replay is the frame's bytes as they were sent.
 """
 
@@ -15,7 +16,7 @@ from dbw_bridge.safety import DbwState
 from dbw_bridge.safety.conflict import ECHO_DEPTH
 
 
-def test_the_last_engaged_throttle_frame_is_our_echo_for_eight_frames_then_a_conflict():
+def test_the_last_engaged_throttle_frame_is_our_echo_once_then_a_conflict():
     h = engaged(Bridge(load_reference_config()), 36.0)
     assert h.bridge.config.cycle_time == CYCLE == 0.01 and ECHO_DEPTH == 8
     engaged_frame = h.cycles[-1].by_name("THROTTLE_CMD")
@@ -33,7 +34,7 @@ def test_the_last_engaged_throttle_frame_is_our_echo_for_eight_frames_then_a_con
         replay = can.Message(arbitration_id=engaged_frame.arbitration_id, is_extended_id=False,
                              data=bytes(engaged_frame.data))
         h.bridge.on_frame(replay, h.t + CYCLE / 2)
-        if built < ECHO_DEPTH:  # within 80 ms of the last engaged cycle: taken as our echo
+        if built == 1:  # the first copy within 80 ms of the last engaged cycle: taken as our echo
             assert (stats.own_echoes, stats.tx_conflicts) == (echoes + 1, conflicts)
-        else:  # pushed out of the window by the 8th frame since: a conflict
+        else:  # an echo comes back once (and from the 8th frame on it is out of the window): a conflict
             assert (stats.own_echoes, stats.tx_conflicts) == (echoes, conflicts + 1)
