@@ -297,10 +297,13 @@ class Supervisor:
         speed = usable.get("speed")
         gear = usable.get("gear", "invalid")
         direction = usable.get("direction")
-        moving = speed is None or speed > conf.standstill_speed  # unknown speed counts as moving
+        # a signed speed (docs/control.md) is negative rolling against the gear: moving is its magnitude
+        magnitude = None if speed is None else abs(speed)
+        moving = magnitude is None or magnitude > conf.standstill_speed  # unknown speed counts as moving
         if (conf.direction_check and moving and direction is not None
                 and ((direction == "forward" and gear == "reverse") or (direction == "reverse" and gear == "drive")
-                     or (direction == "standstill" and speed is not None and speed > DIRECTION_STANDSTILL_SPEED))):
+                     or (direction == "standstill" and magnitude is not None
+                         and magnitude > DIRECTION_STANDSTILL_SPEED))):
             self._cross_bad_at = now
         target_direction = usable.get("target_direction", "forward")
         if "target_speed" in usable and "gear" in usable:
@@ -315,7 +318,10 @@ class Supervisor:
         slope = None  # g*sin(pitch) in the direction of travel [m/s^2]
         if speed is not None:
             reverse = direction == "reverse" if self._has_direction else gear == "reverse"
-            signed = -speed if reverse else speed
+            # DIRECTION gives the sign of travel to the magnitude; without it the gear does, to the speed
+            # as it is (a signed one is negative rolling against the gear)
+            travel = abs(speed) if self._has_direction else speed
+            signed = -travel if reverse else travel
             if pitch is not None:
                 slope = GRAVITY * math.sin(pitch)
                 if reverse:
