@@ -20,11 +20,13 @@ from dbw_bridge.config import config_from_mapping
 from dbw_bridge.safety import DbwState
 
 
-def _trace(tmp_path, signed: bool, gear: int) -> list[int]:
+def _trace(tmp_path, signed: bool, gear: int, direction: bool = True) -> list[int]:
     """Engaged at 5 km/h in ``gear`` (3 DRIVE, 1 REVERSE), then slowing at 1.5 m/s^2 through 0 to 0.8 m/s
     against the gear, then back the gear's way at 1 m/s^2: (state, throttle, brake) per cycle."""
     tmp_path.mkdir()
     doc = variant_document(tmp_path, UNSIGNED, SIGNED if signed else UNSIGNED, "speed.dbc")
+    if not direction:
+        del doc["inputs"]["direction"]
     h = (SignedSpeedHarness if signed else Harness)(Bridge(config_from_mapping(doc, "speed.yaml")))
     way = 1 if gear == 3 else -1  # the gear's direction of travel
     h.inputs.VEH_SPEED, h.inputs.TARGET_SPEED = 5.0, 5.0 / 3.6
@@ -53,3 +55,12 @@ def test_a_signed_speed_gives_the_unsigned_cars_states(tmp_path, gear):
     signed = _trace(tmp_path / "s", True, gear)
     assert DbwState.ENGAGED in unsigned and unsigned[-1] != DbwState.ENGAGED  # the rollback ended it
     assert signed == unsigned
+
+
+def test_without_direction_the_gear_gives_a_signed_speed_its_sign(tmp_path):
+    """A signed speed needs no DIRECTION: its sign (against the gear) is taken with the gear's. Rolling back
+    to 0.8 m/s in DRIVE (below standstill_speed, where no direction check judges it) in step with a
+    decelerating LONG_ACCEL leaves the motion cross-check quiet: the car stays ENGAGED. Judged on the
+    magnitude, the rollback would read as speeding up forwards against that LONG_ACCEL."""
+    without = _trace(tmp_path / "n", True, 3, direction=False)
+    assert without == [DbwState.ENGAGED] * len(without)
