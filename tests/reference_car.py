@@ -137,12 +137,13 @@ class Harness:
         return out
 
 
-def engaged(bridge, kmh: float, pitch_deg: float = 0.0, reverse: bool = False) -> Harness:
+def engaged(bridge, kmh: float, pitch_deg: float = 0.0, reverse: bool = False, harness: type = Harness) -> Harness:
     """``bridge`` engaged by the scripted car at ``kmh`` (forwards, or in reverse), target the same speed,
-    the nose ``pitch_deg`` up, steady (LONG_ACCEL the specific force of standing still on that pitch)."""
+    the nose ``pitch_deg`` up, steady (LONG_ACCEL the specific force of standing still on that pitch);
+    ``harness``: the scripted car's class (a :class:`Harness`)."""
     import math
 
-    h = Harness(bridge)
+    h = harness(bridge)
     h.inputs.VEH_SPEED, h.inputs.TARGET_SPEED = kmh, kmh / 3.6
     h.inputs.DIRECTION, h.inputs.GEAR_STATE, h.inputs.TARGET_DIRECTION = (2, 1, 1) if reverse else (1, 3, 0)
     h.inputs.PITCH_ANGLE = pitch_deg

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import pytest
 from dbc_variant import variant_document
-from reference_car import Harness
+from reference_car import Harness, engaged
 from test_redteam_stop_rollback import SIGNED, UNSIGNED, SignedSpeedHarness
 
 from dbw_bridge.bridge import Bridge
@@ -28,14 +28,9 @@ def _without_long_accel(tmp_path, signed: bool):
 
 @pytest.mark.parametrize("signed", [False, True], ids=["unsigned-speed", "signed-speed"])
 def test_rolling_back_in_drive_without_long_accel_leaves_engaged_by_walking_pace(tmp_path, signed):
-    h = (SignedSpeedHarness if signed else Harness)(Bridge(_without_long_accel(tmp_path, signed)))
+    h = engaged(Bridge(_without_long_accel(tmp_path, signed)), 5.0,
+                harness=SignedSpeedHarness if signed else Harness)
     standstill = h.bridge.config.safety.standstill_speed
-    h.inputs.VEH_SPEED, h.inputs.TARGET_SPEED = 5.0, 5.0 / 3.6
-    h.inputs.DIRECTION, h.inputs.GEAR_STATE, h.inputs.TARGET_DIRECTION = 1, 3, 0
-    h.run(0.3)
-    h.inputs.ENGAGE_REQUEST = 1
-    h.run(0.3)
-    assert h.bridge.state == DbwState.ENGAGED
     v = 5.0 / 3.6
     left = None
     for _ in range(600):  # slowing at 1.5 m/s^2 through 0, then rolling back at a steady 3 m/s

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import pytest
 from dbc_variant import variant_document
-from reference_car import Harness
+from reference_car import Harness, engaged
 from test_redteam_stop_rollback import SIGNED, UNSIGNED, SignedSpeedHarness
 
 from dbw_bridge.bridge import Bridge
@@ -27,14 +27,9 @@ def _trace(tmp_path, signed: bool, gear: int, direction: bool = True) -> list[in
     doc = variant_document(tmp_path, UNSIGNED, SIGNED if signed else UNSIGNED, "speed.dbc")
     if not direction:
         del doc["inputs"]["direction"]
-    h = (SignedSpeedHarness if signed else Harness)(Bridge(config_from_mapping(doc, "speed.yaml")))
+    h = engaged(Bridge(config_from_mapping(doc, "speed.yaml")), 5.0, reverse=gear == 1,
+                harness=SignedSpeedHarness if signed else Harness)
     way = 1 if gear == 3 else -1  # the gear's direction of travel
-    h.inputs.VEH_SPEED, h.inputs.TARGET_SPEED = 5.0, 5.0 / 3.6
-    h.inputs.DIRECTION, h.inputs.GEAR_STATE, h.inputs.TARGET_DIRECTION = (1 if way > 0 else 2), gear, (0 if way > 0
-                                                                                                      else 1)
-    h.run(0.3)
-    h.inputs.ENGAGE_REQUEST = 1
-    h.run(0.3)
     v = 5.0 / 3.6  # along the gear: negative is against it
     out = []
     for i in range(300):
