@@ -16,6 +16,7 @@ import contextlib
 import errno
 import os
 import shutil
+import signal
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -120,6 +121,27 @@ def sync_directory(directory: Path) -> None:
         os.close(fd)
 
 
+#: The signals a user or a service manager stops a command with (the CLI turns them into a clean exit).
+_STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+
+
+@contextlib.contextmanager
+def _stop_signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM off in this thread for the block: a temporary file or folder exists from
+    inside ``mkstemp``/``mkdtemp`` on, but its name is known only once the call returns and is assigned, so
+    an interrupt handled in between would leave it behind. Held, it is handled just after the block, when
+    the name is known and the caller's clean-up can remove it. (Where the OS has no signal mask: as is.)"""
+    mask = getattr(signal, "pthread_sigmask", None)
+    if mask is None:
+        yield
+        return
+    previous = mask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        mask(signal.SIG_SETMASK, previous)
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | Path, mode: str = "w", newline: str | None = "") -> Iterator[IO]:
     """Open a temporary file beside ``path``; on success rename it onto ``path``.
@@ -135,7 +157,8 @@ def atomic_write(path: str | Path, mode: str = "w", newline: str | None = "") ->
         raise FileError(str(path), "cannot write: not a file name")
     tmp: str | None = None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        with _stop_signals_held():
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         os.fchmod(fd, _mode_for(path))
         kwargs = {} if "b" in mode else {"encoding": "utf-8", "newline": newline}
         with os.fdopen(fd, mode, **kwargs) as handle:
@@ -188,11 +211,17 @@ class OutputDir:
                 if not target.is_dir():
                     raise FileError(str(target), "cannot write: exists and is not a directory")
                 self._into_existing = True
-                self.path = Path(tempfile.mkdtemp(prefix=".staging.", suffix=".tmp", dir=target))
+                with _stop_signals_held():
+                    self.path = Path(tempfile.mkdtemp(prefix=".staging.", suffix=".tmp", dir=target))
             else:
                 self._make_parents(target.parent)
-                self.path = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+                with _stop_signals_held():
+                    self.path = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp",
+                                                      dir=target.parent))
         except BaseException as error:
+            if self.path != target:  # the staging folder was made: an interrupt just after it
+                shutil.rmtree(self.path, ignore_errors=True)
+                self.path = target
             self._remove_created()
             mapped = output_error(error, target, [target.parent])
             if mapped is not None:
