@@ -236,7 +236,13 @@ def test_kill_9_mid_write_leaves_a_readable_prefix_that_the_next_start_closes(tm
     before = calls_of(tmp_path)
     cycles = sum(1 for c in before if c[0] is STEP)
     assert cycles > 1000
-    assert before == expected_calls(0, cycles + 1)[:len(before)]  # a prefix: nothing wrong, nothing reordered
+    # a prefix, nothing wrong, nothing reordered, up to the last step; the log's lines and the sidecar's go
+    # to the kernel in two writes, so a kill between them leaves the log ahead: frames whose steps never
+    # reached the sidecar (docs/daemon.md, "After a crash"), each the next frame of what was given
+    last = max(i for i, call in enumerate(before) if call[0] is STEP)
+    expected = expected_calls(0, cycles + 100)
+    assert before[:last + 1] == expected[:last + 1]
+    assert before[last + 1:] == [c for c in expected[last + 1:] if c[0] is FRAME][:len(before) - last - 1]
     recovered = writer(tmp_path)
     recovered.close()
     [segment] = list_segments(tmp_path)
