@@ -53,6 +53,7 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from itertools import islice
 from pathlib import Path
 from typing import IO, Any
 
@@ -288,15 +289,24 @@ class SegmentReader:
     not closed) and :attr:`torn` says that the end was cut by a crash or is
     still being written (an open segment is read up to its last complete line).
 
+    :attr:`tail_frames` counts the log's frames past the sidecar's last whole
+    record: the log is written before the sidecar, so a crash between the two
+    leaves frames whose cycles have no record (and, in an open or recovered
+    segment, a log cut shorter than a record leaves that record's first
+    frames). ``tail=False`` counts them without yielding them: the replay
+    ends a run at its last record (docs/daemon.md, "After a crash").
+
     :raises LogFormatError: a malformed line in a closed segment, or a sidecar
         that refers to frames its log does not have.
     """
 
     segment: Segment
+    tail: bool = True  # yield the frames past the last record (False: only count them in tail_frames)
     header: dict[str, Any] = field(init=False)
     trailer: dict[str, Any] | None = field(init=False, default=None)
     torn: bool = field(init=False, default=False)
     frames: int = field(init=False, default=0)
+    tail_frames: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         if self.segment.calls is None:
@@ -324,17 +334,22 @@ class SegmentReader:
 
         short = False  # the log ended before the frames a sidecar line refers to (an open segment's end)
 
+        tail = self.tail
+
         def feed(count: int, number: int) -> Iterator[tuple[Any, ...]]:
+            """The next ``count`` frames of the log, for one record; all of them or (``short``) none of them."""
             nonlocal short
-            for _ in range(count):
-                frame = next(frames, None)
-                if frame is None:
-                    if lenient:
-                        short = self.torn = True
-                        return
-                    raise LogFormatError(str(path), number, f"refers to frame {self.frames + 1}, but "
-                                         f"{segment.log} has only {self.frames}")
-                self.frames += 1
+            batch = list(islice(frames, count))
+            if len(batch) < count:
+                if not lenient:
+                    raise LogFormatError(str(path), number, f"refers to frame {self.frames + len(batch) + 1}, but "
+                                         f"{segment.log} has only {self.frames + len(batch)}")
+                short = self.torn = True
+                self.tail_frames += len(batch)  # a record the log has only the start of: its frames are a tail
+                if not tail:
+                    return
+            self.frames += len(batch)
+            for frame in batch:
                 yield FRAME, from_us(to_us(frame.timestamp) - offset), frame.to_message(), (), {}
 
         for number, line in enumerate(lines[1:], 2):
@@ -385,10 +400,13 @@ class SegmentReader:
                     self.torn = True
                     return
                 raise LogFormatError(str(path), number, f"{error}: {line[:120]!r}") from None
-        # frames after the sidecar's last line were fed as well (the sidecar is written after the log)
+        # frames after the sidecar's last line were fed as well (the sidecar is written after the log), but
+        # no record says what came after them: a crash between the two writes (the class docstring)
         for frame in frames:
-            self.frames += 1
-            yield FRAME, from_us(to_us(frame.timestamp) - offset), frame.to_message(), (), {}
+            self.tail_frames += 1
+            if tail:
+                self.frames += 1
+                yield FRAME, from_us(to_us(frame.timestamp) - offset), frame.to_message(), (), {}
         if self.trailer is None:
             self.torn = True
 

@@ -259,7 +259,8 @@ def replay_recording(
     runs: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
     events_dropped = 0
-    totals: dict[str, Any] = {"cycles": 0, "frames": 0, "frame_errors": 0, "gaps": 0, "gap_cycles": 0}
+    totals: dict[str, Any] = {"cycles": 0, "frames": 0, "frame_errors": 0, "after_last_record": 0, "gaps": 0,
+                              "gap_cycles": 0}
     partial = False
     bridges: list[Bridge] = []
     first_time = last_time = None
@@ -289,7 +290,8 @@ def replay_recording(
                     offset = offset_us / 1e6
                     channel = str(header.get("channel") or "can0")
                     row = cycle_row_maker(config, bridge, time_offset=offset)
-                    reader = SegmentReader(segment)
+                    last = segment is run.segments[-1]
+                    reader = SegmentReader(segment, tail=not last)  # a run ends at its last record
                     for call in reader:
                         kind = call[0]
                         if kind is FRAME:
@@ -350,6 +352,11 @@ def replay_recording(
                             info["gaps"].append({"segment": segment.stem, "cycles": call[1], "after_cycle": cycle})
                     if reader.torn:
                         info["torn"].append(segment.stem)
+                    if reader.trailer is not None and reader.trailer.get("closed") == "recovered":
+                        info["recovered_segments"].append(segment.stem)
+                    if last and reader.tail_frames:
+                        info["frames_after_last_record"] = reader.tail_frames
+                        totals["after_last_record"] += reader.tail_frames
                     if reader.trailer is not None and reader.trailer.get("exact_times") is False:
                         info["inexact_times"].append(segment.stem)
                 info["cycles"] = cycle
@@ -372,6 +379,7 @@ def _run_info(run: Run, config: BridgeConfig) -> dict[str, Any]:
         "run": run.run,
         "segments": [s.stem for s in run.segments],
         "open_segments": [s.stem for s in run.segments if s.is_open],
+        "recovered_segments": [],  # closed by a later start after a crash (trailer "closed": "recovered")
         "starts_mid_run": run.starts_mid_run,
         "missing_segments": run.missing,
         "start_utc": first.get("start_utc"),
@@ -381,6 +389,7 @@ def _run_info(run: Run, config: BridgeConfig) -> dict[str, Any]:
         "gaps": [],
         "torn": [],
         "inexact_times": [],
+        "frames_after_last_record": 0,  # in the last segment's log past its sidecar's end: counted, not fed
     }
 
 
@@ -406,6 +415,14 @@ def _summary(recording: Recording, runs: list[dict[str, Any]], totals: dict[str,
         if run["gaps"]:
             caveats.append(f"run {run['run']}: {sum(g['cycles'] for g in run['gaps'])} cycles were not recorded "
                            "(queue full); differences after a gap may come from the lost calls")
+        for stem in run["recovered_segments"]:
+            caveats.append(f"run {run['run']}: {stem} was left open by a crash (kill -9, power cut) and closed by "
+                           "the next start (trailer 'recovered'): the run ends at its last recorded call")
+        if run["frames_after_last_record"]:
+            caveats.append(f"run {run['run']}: the last {run['frames_after_last_record']} frames of "
+                           f"{run['segments'][-1]}'s log have no record in its sidecar (the log is written first, "
+                           "and the sidecar lines of their cycles never came: a crash, or a segment still being "
+                           "written); the core was not given them and no command is compared for them")
         cut = [stem for stem in run["torn"] if stem not in run["open_segments"]]
         if cut:
             caveats.append(f"run {run['run']}: {', '.join(cut)} ended early (a crash); the run ends there")
@@ -421,7 +438,8 @@ def _summary(recording: Recording, runs: list[dict[str, Any]], totals: dict[str,
         "orphan_logs": [s.stem for s in recording.orphans],
         "runs": runs,
         "cycles": totals["cycles"],
-        "frames": {"fed": totals["frames"], "frame_errors": totals["frame_errors"]},
+        "frames": {"fed": totals["frames"], "frame_errors": totals["frame_errors"],
+                   "after_last_record": totals["after_last_record"]},
         "gaps": {"count": totals["gaps"], "cycles": totals["gap_cycles"]},
         "log_time": {"first": first, "last": last},
         "window": {"start": options.start, "end": options.end},
