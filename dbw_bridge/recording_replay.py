@@ -24,6 +24,12 @@ Outputs in ``out_dir`` (each atomic; ``summary.json`` last):
 - ``differences.csv`` with ``compare``: every frame that differs, with the signals that differ;
 - ``summary.json``, and ``report.png`` with ``report``.
 
+A run ends at its last recorded call. The frames a crash left in its last
+log past the sidecar's end (the log is written first) are counted
+(``frames.after_last_record``) and named in a caveat, not fed: no record
+says what the core did between them (docs/daemon.md, "Replaying a crashed
+segment").
+
 ``start``/``end`` [log time, s] limit ``commands.log``, ``sent.log``,
 ``signals.csv`` and the report to a window; the core still gets every call
 before it (its state depends on all of them), and the comparison covers the
