@@ -11,6 +11,7 @@ sidecar lines were whole on disk at the kill, as counted at the write (docs/daem
 
 from __future__ import annotations
 
+import gzip
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,11 +55,11 @@ def config() -> BridgeConfig:
     return load_config(REFERENCE_CONFIG)
 
 
-def crashed_recording(config: BridgeConfig, directory: Path, where: str, monkeypatch) -> Crash:
-    """Record the simulated drive; at the sidecar write of flush ``KILLED_FLUSH`` the recorder dies ``where``."""
+def crashed_recording(config: BridgeConfig, directory: Path, where: str, monkeypatch,
+                      conf: RecordConf = RecordConf(flush_interval=0.5), killed_flush: int = KILLED_FLUSH) -> Crash:
+    """Record the simulated drive; at the sidecar write of flush ``killed_flush`` the recorder dies ``where``."""
     crash = Crash()
-    writer = RecordWriter(RecordConf(flush_interval=0.5), directory, header_meta(config, config.bus),
-                          wall_offset_us=lambda: WALL_OFFSET_US)
+    writer = RecordWriter(conf, directory, header_meta(config, config.bus), wall_offset_us=lambda: WALL_OFFSET_US)
     writer.start()
     real_write = recorder_module._write_all
     flushes = 0
@@ -70,7 +71,7 @@ def crashed_recording(config: BridgeConfig, directory: Path, where: str, monkeyp
         if fd == writer._calls_fd and data.startswith(b"H "):  # a segment's header: not a flush of cycles
             real_write(fd, data)
             return
-        killing = flushes + 1 == KILLED_FLUSH
+        killing = flushes + 1 == killed_flush
         if fd == writer._log_fd:
             if killing and where == "inside the log write":
                 cut = data.index(b"\n", len(data) // 2) - 5  # in the middle of a line
@@ -128,9 +129,9 @@ def log_tokens(path: Path) -> list[str]:
         return [format_frame_token(f._replace(channel=None)) for f in log]
 
 
-def next_start(directory: Path) -> RecordWriter:
+def next_start(directory: Path, conf: RecordConf = RecordConf()) -> RecordWriter:
     """The daemon's next start on the folder: it closes the segment the crash left open (and records nothing)."""
-    writer = RecordWriter(RecordConf(), directory, {"channel": "can0"}, wall_offset_us=lambda: WALL_OFFSET_US)
+    writer = RecordWriter(conf, directory, {"channel": "can0"}, wall_offset_us=lambda: WALL_OFFSET_US)
     writer.start()
     writer.close()
     return writer
@@ -173,6 +174,26 @@ def test_a_recovered_segment_replays_its_recorded_commands_and_accounts_for_the_
     assert run["recovered_segments"] == [crash.stem] and not run["open_segments"]
     assert any(crash.stem in c and "recovered" in c for c in after["caveats"])
     assert log_tokens(tmp_path / "out" / "commands.log") == log_tokens(tmp_path / "open" / "commands.log")
+
+
+def test_a_crash_in_a_later_segment_ends_the_run_there_and_the_closed_segments_replay_whole(
+        config, tmp_path, monkeypatch) -> None:
+    """Rotation every 1 s of core time (3 flushes a segment, its closing one included): the kill comes at the
+    first flush of the third segment; the next start closes and gzips it."""
+    conf = RecordConf(flush_interval=0.5, segment_seconds=1.0)
+    crash = crashed_recording(config, tmp_path / "rec", "between the writes", monkeypatch, conf, killed_flush=7)
+    next_start(tmp_path / "rec", RecordConf(compress=True))
+    segments = list_segments(tmp_path / "rec")
+    assert len(segments) == 3 and segments[-1].stem == crash.stem and not segments[-1].is_open
+    assert all(p.name.endswith(".gz") for p in segments[-1].paths)
+    summary = replay_recording(tmp_path / "rec", config, tmp_path / "out").summary
+    assert_replay_is_the_recorded_prefix(summary, tmp_path / "out", crash)
+    [run] = summary["runs"]
+    assert run["segments"] == [s.stem for s in segments] and run["recovered_segments"] == [crash.stem]
+    trailer = json.loads(gzip.decompress(segments[-1].calls.read_bytes()).decode().splitlines()[-1][2:])
+    closed_frames = sum(json.loads(s.calls.read_text().splitlines()[-1][2:])["frames"] for s in segments[:2])
+    assert trailer["closed"] == "recovered"  # its frames: every line of its log, the tail included
+    assert summary["frames"]["fed"] + summary["frames"]["after_last_record"] == closed_frames + trailer["frames"]
 
 
 def test_the_cli_on_a_recovered_recording_says_what_it_compared_and_what_it_left(
