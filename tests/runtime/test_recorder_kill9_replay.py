@@ -87,7 +87,8 @@ def crashed_recording(config: BridgeConfig, directory: Path, where: str, monkeyp
         flushes += 1
         if not killing:
             real_write(fd, data)
-            on_disk = len(crash.frames_per_cycle)
+            # a rotation's closing flush (it ends in the trailer) comes before the cycle that rotates is buffered
+            on_disk = len(crash.frames_per_cycle) - (1 if data.rsplit(b"\n", 2)[-2].startswith(b"C ") else 0)
             return
         if where == "inside the sidecar write":  # three cycles' lines whole, then half a line
             lines = data.splitlines(keepends=True)
@@ -178,8 +179,8 @@ def test_a_recovered_segment_replays_its_recorded_commands_and_accounts_for_the_
 
 def test_a_crash_in_a_later_segment_ends_the_run_there_and_the_closed_segments_replay_whole(
         config, tmp_path, monkeypatch) -> None:
-    """Rotation every 1 s of core time (3 flushes a segment, its closing one included): the kill comes at the
-    first flush of the third segment; the next start closes and gzips it."""
+    """Rotation every 1 s of core time (a flush every 0.5 s and one at each closing): the kill comes at the
+    seventh flush, in the third segment; the next start closes and gzips it."""
     conf = RecordConf(flush_interval=0.5, segment_seconds=1.0)
     crash = crashed_recording(config, tmp_path / "rec", "between the writes", monkeypatch, conf, killed_flush=7)
     next_start(tmp_path / "rec", RecordConf(compress=True))
