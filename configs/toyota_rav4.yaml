@@ -2,7 +2,21 @@
 # The DBC is not part of dbw-bridge (opendbc's toyota_2017.dbc, MIT): pass it with
 #   --dbc PATH/toyota_2017.dbc
 # This DBC has no drive-by-wire pedal interface, so the config maps inputs only
-# (decode, replay, calibration); the bridge never becomes READY with it.
+# (decode and replay); the bridge never becomes READY with it.
+# Not calibration: `dbw-bridge calibrate` needs the pedal positions in percent
+# (inputs.driver_throttle_pedal and inputs.driver_brake_pedal), and neither this DBC
+# nor this log gives them (measured on the comma2k19 segment with `dbw-bridge decode`,
+# docs/calibration.md, "A real car's log"):
+#   BRAKE (0x0A6, BRAKE_AMOUNT 0-255 without a unit) and CLUTCH (0x361, GAS_PEDAL_ALT):
+#     no frames at all;
+#   GAS_PEDAL_HYBRID (0x245) and BRAKE_2 (0x230): on can1 only, at 20 Hz like the
+#     other IDs 0x210-0x248 there; GAS_PEDAL reads a constant 0.08: not this car's pedal;
+#   PCM_CRUISE_2.BRAKE_PRESSED (0x1D3, can0, 31.5 Hz): 0 in all 1,890 frames (a flag,
+#     not a position; the driver never brakes in the segment);
+#   ACC_CONTROL.ACCEL_CMD (0x343, can0, 33.3 Hz, -2.364..+0.872 m/s^2): openpilot's
+#     acceleration request, not a pedal position.
+# The log's frames at 0x2C1 and 0x224 (can0) are not in this DBC. A DBC of the car that
+# defines its pedal positions in percent, and a drive that brakes, are what calibration needs.
 # SPEED and ACC_CONTROL are not used by a role but are received and their
 # checksums checked and counted.
 

@@ -112,8 +112,15 @@ def check_config(config: BridgeConfig, command_source: CommandSource = "auto") -
         raise ConfigError(f"{where}: inputs.{missing[0]}: not mapped; --command-source pedals needs "
                           "the vehicle's throttle and brake pedal reports")
     if command_source == "auto" and not (has_outputs or has_pedals):
-        raise ConfigError(f"{where}: neither outputs.throttle/outputs.brake nor inputs.driver_throttle_pedal/"
-                          "driver_brake_pedal are mapped: calibration needs the pedal commands that were driven")
+        # say what to map, and what is there: half a pair (a throttle without its brake) is not a source
+        mapped = [f"outputs.{r}" for r in ("throttle", "brake") if r in config.outputs] + \
+                 [f"inputs.{r}" for r in ("driver_throttle_pedal", "driver_brake_pedal") if r in config.inputs]
+        state = "the config maps none of them" if not mapped else \
+            f"the config maps only {' and '.join(mapped)}"
+        raise ConfigError(f"{where}: calibration needs the pedal commands that were driven: map outputs.throttle "
+                          "and outputs.brake (the bridge's command frames) or inputs.driver_throttle_pedal and "
+                          "inputs.driver_brake_pedal (the car's pedal position reports in percent, for a drive "
+                          f"by hand); {state}")
 
 
 class _Series:
