@@ -48,7 +48,6 @@ import logging
 import math
 import os
 import sys
-import tempfile
 import zlib
 from collections.abc import Callable, Collection, Iterable, Iterator
 from dataclasses import dataclass
@@ -61,7 +60,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from .errors import DbwError, FileError, LogFormatError
-from .fileio import describe, open_input, output_error
+from .fileio import NEW_FILE_FLAGS, describe, open_input, output_error, temporary_names
 
 if TYPE_CHECKING:
     import can
@@ -1330,21 +1329,30 @@ class CandumpWriter:
         """:raises OSError: the temporary file cannot be created."""
         self.default_channel = default_channel
         self._target: Path | None = None
-        self._tmp_name: str | None = None
+        self._tmp_name: Path | None = None
         if isinstance(path_or_file, (str, os.PathLike)):
             self._target = Path(path_or_file)
             try:
-                fd, self._tmp_name = tempfile.mkstemp(prefix=f".{self._target.name}.", suffix=".tmp",
-                                                      dir=self._target.parent)
-            except OSError as error:
-                raise output_error(error, self._target, [self._target.parent]) or error from error
-            # mkstemp makes the file 0600; give the log the target's mode, or a log's usual 0644.
-            try:
-                mode = self._target.stat().st_mode & 0o777
-            except OSError:
-                mode = 0o644
-            os.fchmod(fd, mode)
-            self._file: IO[str] | None = io.open(fd, "w", encoding="ascii", newline="\n")
+                for self._tmp_name in temporary_names(self._target.parent, f".{self._target.name}."):
+                    with contextlib.suppress(FileExistsError):  # held before the file exists
+                        fd = os.open(self._tmp_name, NEW_FILE_FLAGS, 0o600)
+                        break
+                # made 0600; give the log the target's mode, or a log's usual 0644.
+                try:
+                    mode = self._target.stat().st_mode & 0o777
+                except OSError:
+                    mode = 0o644
+                os.fchmod(fd, mode)
+                self._file: IO[str] | None = io.open(fd, "w", encoding="ascii", newline="\n")
+            except BaseException as error:  # an error or an interrupt: no temporary file left behind
+                if self._tmp_name is not None:
+                    with contextlib.suppress(OSError):
+                        os.unlink(self._tmp_name)
+                    self._tmp_name = None
+                mapped = output_error(error, self._target, [self._target.parent])
+                if mapped is None:
+                    raise
+                raise mapped from error
         else:
             self._file = path_or_file
 

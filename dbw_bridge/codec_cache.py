@@ -21,11 +21,11 @@ keeps them here after the first load and builds the codec from them afterwards, 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
 import os
-import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from types import MappingProxyType
@@ -33,6 +33,7 @@ from typing import Any
 
 from dbw_bridge import __version__
 from dbw_bridge.codec_layout import MessageLayout, PageNode, SignalLayout, _page_tree, check_layout
+from dbw_bridge.fileio import NEW_FILE_FLAGS, temporary_names
 
 __all__ = ["FORMAT", "MAX_ENTRIES", "CacheEntry", "cache_dir", "cache_key", "read_entry", "write_entry"]
 
@@ -278,7 +279,10 @@ def write_entry(folder: Path, key: str, entries: list[CacheEntry]) -> None:
     try:
         body = json.dumps(document, separators=(",", ":"), allow_nan=False).encode("utf-8")  # NaN: not kept
         folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".tmp", dir=folder)
+        for tmp in temporary_names(folder, f".{key[:16]}."):
+            with contextlib.suppress(FileExistsError):
+                fd = os.open(tmp, NEW_FILE_FLAGS, 0o600)
+                break
         with os.fdopen(fd, "wb") as handle:
             handle.write(_MAGIC + b" " + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
         os.replace(tmp, folder / f"{key}.json")

@@ -15,8 +15,8 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import secrets
 import shutil
-import signal
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -121,25 +121,24 @@ def sync_directory(directory: Path) -> None:
         os.close(fd)
 
 
-#: The signals a user or a service manager stops a command with (the CLI turns them into a clean exit).
-_STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+#: ``os.open`` flags of a new temporary file: ours alone (fails if the name exists), no symlink followed, not
+#: inherited by child processes (what ``tempfile.mkstemp`` uses).
+NEW_FILE_FLAGS = (os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+                  | getattr(os, "O_BINARY", 0))
 
 
-@contextlib.contextmanager
-def _stop_signals_held() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM off in this thread for the block: a temporary file or folder exists from
-    inside ``mkstemp``/``mkdtemp`` on, but its name is known only once the call returns and is assigned, so
-    an interrupt handled in between would leave it behind. Held, it is handled just after the block, when
-    the name is known and the caller's clean-up can remove it. (Where the OS has no signal mask: as is.)"""
-    mask = getattr(signal, "pthread_sigmask", None)
-    if mask is None:
-        yield
-        return
-    previous = mask(signal.SIG_BLOCK, _STOP_SIGNALS)
-    try:
-        yield
-    finally:
-        mask(signal.SIG_SETMASK, previous)
+def temporary_names(folder: str | os.PathLike[str], prefix: str) -> Iterator[Path]:
+    """Fresh names ``folder/<prefix><12 random hex digits>.tmp`` for a temporary file or folder, to try in turn.
+
+    The caller holds each name before it makes the file or folder (``os.open`` with :data:`NEW_FILE_FLAGS`,
+    ``os.mkdir``; a ``FileExistsError`` means: take the next name), so an interrupt at any point leaves it a
+    name to remove. ``tempfile.mkstemp`` and ``mkdtemp`` tell the name only once the file exists: a signal
+    handled in between left it behind (seen in CI), whatever the signal mask, as another thread can take
+    the signal for the process.
+    """
+    for _ in range(tempfile.TMP_MAX):
+        yield Path(folder) / f"{prefix}{secrets.token_hex(6)}.tmp"
+    raise FileExistsError(errno.EEXIST, "no free temporary name", os.fspath(folder))
 
 
 @contextlib.contextmanager
@@ -155,10 +154,12 @@ def atomic_write(path: str | Path, mode: str = "w", newline: str | None = "") ->
     path = Path(path)
     if not path.name:
         raise FileError(str(path), "cannot write: not a file name")
-    tmp: str | None = None
+    tmp: Path | None = None
     try:
-        with _stop_signals_held():
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        for tmp in temporary_names(path.parent, f".{path.name}."):
+            with contextlib.suppress(FileExistsError):
+                fd = os.open(tmp, NEW_FILE_FLAGS, 0o600)
+                break
         os.fchmod(fd, _mode_for(path))
         kwargs = {} if "b" in mode else {"encoding": "utf-8", "newline": newline}
         with os.fdopen(fd, mode, **kwargs) as handle:
@@ -171,7 +172,7 @@ def atomic_write(path: str | Path, mode: str = "w", newline: str | None = "") ->
         sync_directory(path.parent)
     except BaseException as error:
         if tmp is not None:
-            with contextlib.suppress(FileNotFoundError):
+            with contextlib.suppress(OSError):  # not made yet, or already gone
                 os.unlink(tmp)
         mapped = output_error(error, path, [path.parent] if tmp is None else [tmp])
         if mapped is not None:
@@ -211,15 +212,16 @@ class OutputDir:
                 if not target.is_dir():
                     raise FileError(str(target), "cannot write: exists and is not a directory")
                 self._into_existing = True
-                with _stop_signals_held():
-                    self.path = Path(tempfile.mkdtemp(prefix=".staging.", suffix=".tmp", dir=target))
+                folder, prefix = target, ".staging."
             else:
                 self._make_parents(target.parent)
-                with _stop_signals_held():
-                    self.path = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp",
-                                                      dir=target.parent))
+                folder, prefix = target.parent, f".{target.name}."
+            for self.path in temporary_names(folder, prefix):  # held before the folder exists
+                with contextlib.suppress(FileExistsError):
+                    os.mkdir(self.path, 0o700)
+                    break
         except BaseException as error:
-            if self.path != target:  # the staging folder was made: an interrupt just after it
+            if self.path != target:  # an interrupt as the staging folder was being made
                 shutil.rmtree(self.path, ignore_errors=True)
                 self.path = target
             self._remove_created()

@@ -31,7 +31,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -351,7 +350,7 @@ def _denied(prefix: str, monkeypatch) -> Iterator[None]:
         if text == prefix or text.startswith(prefix + os.sep):
             raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), text)
 
-    real_open, real_os_open, real_mkstemp, real_mkdir = io.open, os.open, tempfile.mkstemp, os.mkdir
+    real_open, real_os_open, real_mkdir = io.open, os.open, os.mkdir
 
     def fake_open(file, *args, **kwargs):
         refuse(file)
@@ -361,10 +360,6 @@ def _denied(prefix: str, monkeypatch) -> Iterator[None]:
         refuse(file)
         return real_os_open(file, *args, **kwargs)
 
-    def fake_mkstemp(*args, **kwargs):
-        refuse(os.path.join(os.fspath(kwargs.get("dir") or "."), "x"))
-        return real_mkstemp(*args, **kwargs)
-
     def fake_mkdir(target, *args, **kwargs):
         refuse(target)
         return real_mkdir(target, *args, **kwargs)
@@ -372,7 +367,6 @@ def _denied(prefix: str, monkeypatch) -> Iterator[None]:
     monkeypatch.setattr("builtins.open", fake_open)
     monkeypatch.setattr(io, "open", fake_open)
     monkeypatch.setattr(os, "open", fake_os_open)
-    monkeypatch.setattr(tempfile, "mkstemp", fake_mkstemp)
     monkeypatch.setattr(os, "mkdir", fake_mkdir)
     try:
         yield
