@@ -93,8 +93,10 @@ class TrackingMonitor:
     def update(self, dt: float, speed: float | None, slope: float | None = None) -> bool:
         """One cycle; True on a tracking fault.
 
-        ``speed``: the speed magnitude [m/s] (None: not usable); ``slope``: ``g*sin(pitch)`` in the
-        direction of travel [m/s^2] (what gravity takes from the car; None: no usable pitch).
+        ``speed``: the speed input as it comes [m/s]: the magnitude for an unsigned speed, along the gear
+        for a signed one (negative rolling against it; docs/safety.md "Limits"); None: not usable.
+        ``slope``: ``g*sin(pitch)`` in the direction of travel [m/s^2] (what gravity takes from the car;
+        None: no usable pitch).
         """
         commanded = self._commanded
         if commanded is None or speed is None:
