@@ -64,3 +64,41 @@ def drop_speed(path: Path) -> None:
 def tree_bytes(root: Path) -> dict[str, bytes]:
     """Every file under ``root`` by relative path (hidden files included: none may be left over)."""
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _png_difference(a: bytes, b: bytes) -> str:
+    """Where two PNGs differ, in pixels (or their sizes, without matplotlib to read them)."""
+    try:
+        import io
+
+        import matplotlib.image as mpimg
+        import numpy as np
+    except ImportError:
+        return f"{len(a)} against {len(b)} bytes"
+    x, y = mpimg.imread(io.BytesIO(a)), mpimg.imread(io.BytesIO(b))
+    if x.shape != y.shape:
+        return f"{x.shape[1]}x{x.shape[0]} against {y.shape[1]}x{y.shape[0]} pixels"
+    rows, cols = np.nonzero(np.abs(x - y).sum(axis=2))
+    if not len(rows):
+        return "the same pixels, other bytes"
+    return f"{len(rows)} pixels, in x {cols.min()}..{cols.max()}, y {rows.min()}..{rows.max()}"
+
+
+def assert_same_files(actual: dict[str, object], expected: dict[str, object]) -> None:
+    """The same files with the same contents (``tree_bytes``, maybe with some files parsed): the data first,
+    the pictures last (drawn from the data, a picture differs alone only if its drawing does), each
+    difference named by its file and, for a text file, its first differing line."""
+    assert sorted(actual) == sorted(expected), "not the same files"
+    for name in sorted(expected, key=lambda n: (n.endswith(".png"), n)):
+        a, b = actual[name], expected[name]
+        if a == b:
+            continue
+        if isinstance(a, bytes) and isinstance(b, bytes) and name.endswith(".png"):
+            raise AssertionError(f"{name} differs, every other file is the same: {_png_difference(a, b)}")
+        if isinstance(a, bytes) and isinstance(b, bytes):
+            lines_a, lines_b = a.decode("utf-8", "replace").splitlines(), b.decode("utf-8", "replace").splitlines()
+            i = next((i for i, (la, lb) in enumerate(zip(lines_a, lines_b)) if la != lb), min(len(lines_a), len(lines_b)))
+            got = lines_a[i] if i < len(lines_a) else "<end>"
+            wanted = lines_b[i] if i < len(lines_b) else "<end>"
+            raise AssertionError(f"{name} differs from line {i + 1}: {got!r} against {wanted!r}")
+        raise AssertionError(f"{name} differs: {a!r} against {b!r}")

@@ -22,7 +22,7 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from fleet_helpers import CONFIG, make_log, tree_bytes  # noqa: E402
+from fleet_helpers import CONFIG, assert_same_files, make_log, tree_bytes  # noqa: E402
 
 from dbw_bridge.cli import main  # noqa: E402
 from dbw_bridge.fleet.engine import (  # noqa: E402
@@ -104,10 +104,10 @@ def assert_same_as_alone(work: Path, alone: dict[str, Path], run: Any, tag: str)
     replay_out = work / f"{tag}_replay"
     result = fleet_replay(list(reversed(logs)), CONFIG, replay_out, OPTIONS, shuffled(run, 1))
     assert [r["name"] for r in result.failed] == ["corrupt"]
-    assert tree_bytes(replay_out) == tree_bytes(alone["replay"])
+    assert_same_files(tree_bytes(replay_out), tree_bytes(alone["replay"]))
     sweep_out = work / f"{tag}_sweep"
     run_sweep(load_sweep(work / "sweep.yaml"), sweep_out, shuffled(run, 2), write_report=False)
-    assert sweep_bytes(sweep_out) == sweep_bytes(alone["sweep"])
+    assert_same_files(sweep_bytes(sweep_out), sweep_bytes(alone["sweep"]))
 
 
 def listening_addresses(pids: list[int]) -> set[str]:
@@ -217,7 +217,7 @@ def test_a_worker_killed_during_a_task_is_retried_and_the_run_completes(work, al
     assert not thread.is_alive()
     result = results["r"]
     assert {r["name"]: r["status"] for r in result.rows}["drive_3"] == "ok"
-    assert tree_bytes(work / "killed") == tree_bytes(alone["replay"])
+    assert_same_files(tree_bytes(work / "killed"), tree_bytes(alone["replay"]))
     local_client.wait_for_workers(2, timeout=60)  # the nanny started a new worker
 
 
@@ -313,7 +313,7 @@ def test_the_cli_on_a_scheduler_address(work, alone, process_cluster, capsys):
     assert status == 1  # the corrupt log
     assert "fleet replay: 6 logs, 5 replayed, 1 unreadable" in out
     assert "corrupt  error" in out and "expected data as pairs of hex digits" in out
-    assert tree_bytes(work / "cli_replay") == tree_bytes(alone["replay"])
+    assert_same_files(tree_bytes(work / "cli_replay"), tree_bytes(alone["replay"]))
     status = main(["replay", str(work / "logs" / "drive_1.log"), "--config", str(CONFIG), "--out",
                    str(work / "cli_compare"), "--scheduler", process_cluster.address, "--compare",
                    str(work / "cli_replay"), "--no-progress"])
@@ -324,4 +324,4 @@ def test_the_cli_on_a_scheduler_address(work, alone, process_cluster, capsys):
     passed = (alone["sweep"] / "sweep.csv").read_text().count(",PASS,")
     assert f"{passed} pass, {4 - passed} fail" in out
     assert status == (0 if passed == 4 else 1)
-    assert sweep_bytes(work / "cli_sweep") == sweep_bytes(alone["sweep"])
+    assert_same_files(sweep_bytes(work / "cli_sweep"), sweep_bytes(alone["sweep"]))

@@ -12,7 +12,8 @@ import json
 from pathlib import Path
 
 import pytest
-from fleet_helpers import CONFIG, add_bad_lines, corrupt_speed_frames, drop_speed, make_log, tree_bytes
+from fleet_helpers import (CONFIG, add_bad_lines, assert_same_files, corrupt_speed_frames, drop_speed, make_log,
+                           tree_bytes)
 
 from dbw_bridge.config import load_config
 from dbw_bridge.errors import ConfigError
@@ -119,7 +120,7 @@ def test_each_log_has_exactly_the_outputs_of_a_single_replay(fleet_run, fleet_lo
     for name in ("drive_2", "drive_10"):
         single = tmp_path / name
         replay([str((fleet_logs / f"{name}.log").resolve())], config, single, OPTIONS)
-        assert tree_bytes(fleet_run.out_dir / name) == tree_bytes(single)
+        assert_same_files(tree_bytes(fleet_run.out_dir / name), tree_bytes(single))
 
 
 def test_fleet_csv_and_json_hold_the_rows(fleet_run):
