@@ -82,8 +82,11 @@ def test_decode_and_encode_equal_cantools(case: DbcCase, data: st.DataObject) ->
         for name, value in theirs.items():
             assert same_value(ours[name], value), (name, ours[name], value, payload.hex(), case.text)
         if any(isinstance(v, float) and not math.isfinite(v) for v in theirs.values()):
-            with pytest.raises(EncodeError, match="is not finite|not a finite"):
-                codec.encode("MSG", theirs)  # never NaN or infinity on the bus
+            # never NaN or infinity on the bus; the first bad signal in the message's order is the one named,
+            # which may be a finite one outside its range before it (hypothesis found a double at 8.6e9 in
+            # [-1e6, 1e6] ahead of an infinite float)
+            with pytest.raises(EncodeError, match="is not finite|not a finite|is outside"):
+                codec.encode("MSG", theirs)
             continue
         try:
             expected = msg.encode(theirs)
