@@ -56,10 +56,16 @@ __all__ = ["Cycle", "TuneResult", "neighbours", "round_moves", "search", "tune"]
 log = logging.getLogger(__name__)
 
 Values = dict[str, Any]
+#: A candidate move: (the key it moves, the key's new value, the candidate's values).
+Move = tuple[str, Any, Values]
 #: ``run(fn, payloads, name, progress)`` -> TaskRun: :func:`dbw_bridge.fleet.engine.sequential_runner` or
 #: :func:`~dbw_bridge.fleet.engine.dask_runner`.
 Runner = Callable[..., Any]
 Say = Callable[[str], None]
+
+#: The batch name of the search's candidate runs (:meth:`Evaluator.costs`), by which :meth:`Evaluator.kind`
+#: knows them.
+SEARCH_BATCH = "tune-search"
 
 
 @dataclass(frozen=True, slots=True)
@@ -357,7 +363,7 @@ class Evaluator:
         twin or the twin itself."""
         if task.scenario != self.base.scenario:
             kind = "check scenarios"
-        elif self.used.get(task) == "tune-search":
+        elif self.used.get(task) == SEARCH_BATCH:
             kind = "search (the candidates' runs)"
         else:
             kind = "whole cycles"
@@ -450,7 +456,7 @@ class Evaluator:
                 self.known[key] = None
             else:
                 todo.append((key, self.tasks(values, whole=False)))
-        results = self.execute([t for _, ts in todo for t in ts], "tune-search")
+        results = self.execute([t for _, ts in todo for t in ts], SEARCH_BATCH)
         at = 0
         for key, ts in todo:
             self.known[key] = results[at:at + len(ts)]
@@ -458,12 +464,9 @@ class Evaluator:
         return [self.cost(values) for values in candidates]
 
 
-def moves_from(best: Values, conf: TuneConf, step: float) -> list[tuple[str, Any, Values]]:
+def moves_from(best: Values, conf: TuneConf, step: float) -> list[Move]:
     """A round's candidates from ``best``: every key one ``step`` up and down, in key order."""
     return [(key, value, {**best, key: value}) for key in conf.keys for value in neighbours(key, best[key], step)]
-
-
-Move = tuple[str, Any, Values]
 
 
 def round_moves(best: Values, before: Values | None, conf: TuneConf, step: float) -> tuple[list[Move], list[Move]]:
@@ -493,77 +496,101 @@ def search(start: Values, evaluator: Evaluator, conf: TuneConf, say: Say = lambd
     either way.
     """
     best = dict(start)
-    before: Values | None = None  # the best before the last move taken (None: the last round took none)
     step = conf.step_factor
     evaluator.costs([best])
     evaluator.prefetch(best, [m[2] for m in round_moves(best, None, conf, step)[0]] if conf.rounds else [],
                        None if conf.rounds else (start, best))
     evaluator.limit_switches_to(best)
-    start_cost = best_cost = evaluator.cost(best)
+    start_cost = evaluator.cost(best)
     evaluator.guard(best)  # the start's: what every move is compared with
     allowed = sorted(getattr(evaluator, "allowed_failures", None) or ())
-    say(f"start: {best_cost.describe()}" + (f"; it already fails {', '.join(allowed)} (a move may too)" if allowed
-                                           else ""))
+    say(f"start: {start_cost.describe()}" + (f"; it already fails {', '.join(allowed)} (a move may too)" if allowed
+                                            else ""))
+    state = _SearchState(evaluator, conf, start, say, best, start_cost, step)
     rounds: list[Round] = []
-    for index in range(conf.rounds):
-        first_moves, back = round_moves(best, before, conf, step)
-        record = Round(index + 1, step, deferred=[{"key": k, "value": v} for k, v, _ in back])
-        last = index + 1 == conf.rounds
-        taken = _take_a_move(first_moves, best, best_cost, record, evaluator, conf, step, last, start, say)
-        if taken is None and back:
-            record.deferred_tried = True
-            taken = _take_a_move(back, best, best_cost, record, evaluator, conf, step, last, start, say)
-        if taken is None:
-            step = math.sqrt(step)
-            before = None
-        else:
-            before, (best, best_cost) = best, taken
-            record.improved = True
-        record.best, record.best_cost = dict(best), best_cost
+    for index in range(1, conf.rounds + 1):
+        record = state.play_round(index)
         rounds.append(record)
-        changed = ", ".join(f"{k} {start[k]}->{v}" for k, v in best.items() if start[k] != v) or "none"
-        tried = len(first_moves) + (len(back) if record.deferred_tried else 0)
-        deferred = "" if not back else (f", {len(back)} way(s) back tried last" if record.deferred_tried
-                                        else f", {len(back)} way(s) back left out")
-        say(f"round {index + 1}/{conf.rounds} (step x{record.step:.3g}, {tried} candidates{deferred}): "
-            f"{best_cost.describe()}; changed: {changed}")
-        if record.improved and not last and evaluator.meets_with_margin(best):
+        if record.improved and index < conf.rounds and evaluator.meets_with_margin(state.best):
             record.stopped = True
-            say(f"stopped after round {index + 1}: the goals are met on the cycles whole with "
+            say(f"stopped after round {index}: the goals are met on the cycles whole with "
                 f"{conf.early_stop_margin:.0%} to spare (tune.early_stop)")
             break
-    return best, start_cost, best_cost, rounds
+    return state.best, start_cost, state.best_cost, rounds
 
 
-def _take_a_move(moves: Sequence[Move], best: Values, best_cost: Cost, record: Round, evaluator: Evaluator,
-                 conf: TuneConf, step: float, last: bool, start: Values, say: Say) -> tuple[Values, Cost] | None:
-    """Run ``moves`` and take the best improving one that the guard lets through (the combined move of every
-    improving key first when that is better still): (the new best, its cost), or None."""
-    costs = evaluator.costs([m[2] for m in moves])
-    record.tried += [{"key": k, "value": v, "cost": c} for (k, v, _), c in zip(moves, costs)]
-    improving = sorted((c, i) for i, c in enumerate(costs) if c < best_cost)
-    # the moves in the order they are taken: the best first (the combined move before it when that is
-    # better), each only when the check scenarios fail nothing new with it
-    order: list[tuple[Cost, str, Any, Values]] = [(c, moves[i][0], moves[i][1], moves[i][2]) for c, i in improving]
-    first: dict[str, int] = {}
-    for _, i in improving:
-        first.setdefault(moves[i][0], i)
-    if len(first) > 1:
-        combined = {**best, **{moves[i][0]: moves[i][1] for i in first.values()}}
-        combined_cost = evaluator.costs([combined])[0]
-        record.tried.append({"key": "+".join(first), "value": None, "cost": combined_cost})
-        if combined_cost < order[0][0]:
-            order.insert(0, (combined_cost, "+".join(first), None, combined))
-    for new_cost, key, value, new in order:
-        evaluator.prefetch(new, [] if last else [m[2] for m in round_moves(new, best, conf, step)[0]],
-                           (start, new) if last else None)
-        failed = evaluator.guard(new)
-        if failed:
+@dataclass
+class _SearchState:
+    """What :func:`search` carries from round to round: the best candidate so far, its cost, the step, and
+    the best before the last move taken (whose ways back the next round defers)."""
+
+    evaluator: Evaluator
+    conf: TuneConf
+    start: Values
+    say: Say
+    best: Values
+    best_cost: Cost
+    step: float
+    #: the best before the last move taken (None: the last round took none)
+    before: Values | None = None
+
+    def play_round(self, index: int) -> Round:
+        """Round ``index`` (from 1): the moves, then, when none is taken, the ways back; no move taken halves
+        the step."""
+        moves, back = round_moves(self.best, self.before, self.conf, self.step)
+        record = Round(index, self.step, deferred=[{"key": k, "value": v} for k, v, _ in back])
+        last = index == self.conf.rounds
+        taken = self.take_a_move(moves, record, last)
+        if taken is None and back:
+            record.deferred_tried = True
+            taken = self.take_a_move(back, record, last)
+        if taken is None:
+            self.step = math.sqrt(self.step)
+            self.before = None
+        else:
+            self.before, (self.best, self.best_cost) = self.best, taken
+            record.improved = True
+        record.best, record.best_cost = dict(self.best), self.best_cost
+        changed = ", ".join(f"{k} {self.start[k]}->{v}" for k, v in self.best.items() if self.start[k] != v)
+        tried = len(moves) + (len(back) if record.deferred_tried else 0)
+        deferred = "" if not back else (f", {len(back)} way(s) back tried last" if record.deferred_tried
+                                        else f", {len(back)} way(s) back left out")
+        self.say(f"round {index}/{self.conf.rounds} (step x{record.step:.3g}, {tried} candidates{deferred}): "
+                 f"{self.best_cost.describe()}; changed: {changed or 'none'}")
+        return record
+
+    def take_a_move(self, moves: Sequence[Move], record: Round, last: bool) -> tuple[Values, Cost] | None:
+        """Run ``moves`` and take the best improving one that the guard lets through (:meth:`improving`
+        gives the order): (the new best, its cost), or None. ``last``: the last round (the final runs go
+        ahead instead of the next round's candidates)."""
+        for new_cost, key, value, new in self.improving(moves, record):
+            ahead = [] if last else [m[2] for m in round_moves(new, self.best, self.conf, self.step)[0]]
+            self.evaluator.prefetch(new, ahead, (self.start, new) if last else None)
+            failed = self.evaluator.guard(new)
+            if not failed:
+                return new, new_cost
             record.guarded.append({"key": key, "value": value, "failed": failed})
-            say(f"  {key} {value}: improves the cost but fails {', '.join(failed)}: passed over")
-            continue
-        return new, new_cost
-    return None
+            self.say(f"  {key} {value}: improves the cost but fails {', '.join(failed)}: passed over")
+        return None
+
+    def improving(self, moves: Sequence[Move], record: Round) -> list[tuple[Cost, str, Any, Values]]:
+        """The moves of ``moves`` that improve on the best, each with its cost, in the order they are offered
+        to the guard: the cheapest first (ties: the first in ``moves``), and before them the combined move of
+        every improving key's best value when it is cheaper still. Every candidate run goes in ``record``."""
+        costs = self.evaluator.costs([m[2] for m in moves])
+        record.tried += [{"key": k, "value": v, "cost": c} for (k, v, _), c in zip(moves, costs)]
+        improving = sorted((c, i) for i, c in enumerate(costs) if c < self.best_cost)
+        order: list[tuple[Cost, str, Any, Values]] = [(c, *moves[i]) for c, i in improving]
+        first: dict[str, int] = {}  # each improving key's cheapest move
+        for _, i in improving:
+            first.setdefault(moves[i][0], i)
+        if len(first) > 1:
+            combined = {**self.best, **{moves[i][0]: moves[i][1] for i in first.values()}}
+            combined_cost = self.evaluator.costs([combined])[0]
+            record.tried.append({"key": "+".join(first), "value": None, "cost": combined_cost})
+            if combined_cost < order[0][0]:
+                order.insert(0, (combined_cost, "+".join(first), None, combined))
+        return order
 
 
 def cycle_list(conf: TuneConf) -> list[Cycle]:
