@@ -73,9 +73,9 @@ class TableError:
 
     command_scale: float = param(1.0, "[-]", "every pedal command of the table times this (0.05 to 20)",
                                  minimum=0.05, maximum=20.0)
-    command_offset_pct: float = param(0.0, "[%]", "added to every pedal command of the table (-100 to 100; an "
-                                      "offset that leaves a row no brake command is refused: the reference "
-                                      "table, braking at -100 %, takes less than 100 x command_scale)",
+    command_offset_pct: float = param(0.0, "[%]", "added to every pedal command of the table (-100 to 100; refused "
+                                      "where it leaves a row no brake command: for the reference table, whose "
+                                      "rows brake at -100 %, from 100 x command_scale on)",
                                       minimum=-100.0, maximum=100.0)
     accel_scale: float = param(1.0, "[-]", "every acceleration of the table times this (0.05 to 20; above 1 the "
                                            "table believes the car is livelier than it is)", minimum=0.05, maximum=20.0)
