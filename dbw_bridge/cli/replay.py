@@ -269,7 +269,9 @@ def _run_recording(args: argparse.Namespace, folder: Path) -> int:
     for note in summary["caveats"]:
         print(f"  note: {note}")
     comparison = summary["comparison"]
-    if comparison["identical"]:
+    if not comparison["frames"]:  # e.g. a crash before the first record: 0 frames are not "identical"
+        print("nothing to compare: the recording holds no frame the core returned (no recorded cycle sent one)")
+    elif comparison["identical"]:
         print(f"identical: the {comparison['frames']:,} frames this build's core returned are the recorded ones, "
               "byte for byte")
     else:

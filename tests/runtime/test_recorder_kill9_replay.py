@@ -56,7 +56,8 @@ def config() -> BridgeConfig:
 
 
 def crashed_recording(config: BridgeConfig, directory: Path, where: str, monkeypatch,
-                      conf: RecordConf = RecordConf(flush_interval=0.5), killed_flush: int = KILLED_FLUSH) -> Crash:
+                      conf: RecordConf = RecordConf(flush_interval=0.5), killed_flush: int = KILLED_FLUSH,
+                      at_least: int = 100) -> Crash:
     """Record the simulated drive; at the sidecar write of flush ``killed_flush`` the recorder dies ``where``."""
     crash = Crash()
     writer = RecordWriter(conf, directory, header_meta(config, config.bus), wall_offset_us=lambda: WALL_OFFSET_US)
@@ -116,7 +117,7 @@ def crashed_recording(config: BridgeConfig, directory: Path, where: str, monkeyp
     monkeypatch.setattr(recorder_module, "_write_all", write_all)
     drive = simulated_drive(config, submit, cycles=600)
     monkeypatch.setattr(recorder_module, "_write_all", real_write)
-    assert dead and crash.recorded_cycles > 100 and crash.tail_frames > 0
+    assert dead and crash.recorded_cycles >= at_least and crash.tail_frames > 0
     crash.outputs = drive.outputs
     return crash
 
@@ -244,3 +245,18 @@ def test_a_log_cut_shorter_than_its_sidecar_ends_the_run_at_the_last_whole_recor
     assert summary["frames"]["fed"] == sum(per_cycle[:199])
     assert summary["frames"]["after_last_record"] == per_cycle[199] - 1
     assert any(stem in c and "ended early" in c for c in summary["caveats"])
+
+
+def test_a_crash_before_the_first_record_compares_nothing_and_says_so(config, tmp_path, monkeypatch, capsys) -> None:
+    """Killed at the first flush, between its two writes: the log has frames, the sidecar no record. Nothing
+    is compared, and the CLI says so instead of calling 0 frames identical."""
+    crash = crashed_recording(config, tmp_path / "rec", "between the writes", monkeypatch, killed_flush=1,
+                              at_least=0)
+    next_start(tmp_path / "rec")
+    code = main(["replay", str(tmp_path / "rec"), "--config", str(REFERENCE_CONFIG), "--out", str(tmp_path / "out")])
+    captured = capsys.readouterr()
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["comparison"]["frames"] == 0 and summary["frames"]["after_last_record"] == crash.tail_frames > 0
+    assert code == 0, captured
+    assert "identical" not in captured.out
+    assert "nothing to compare: the recording holds no frame the core returned" in captured.out
