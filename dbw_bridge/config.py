@@ -76,6 +76,9 @@ INPUT_ROLES: dict[str, str] = {
     "stop_distance": "distance",
     "engage_request": "flag",
     "target_direction": "enum",
+    # the car's own longitudinal automation (cruise control, ACC, openpilot) is driving: calibration leaves
+    # those samples out (docs/calibration.md); the bridge decodes it and acts on nothing (docs/safety.md, Limits)
+    "cruise_active": "flag",
 }
 
 #: Roles required by default (a config may override with ``required:``, acknowledged for a safety input).

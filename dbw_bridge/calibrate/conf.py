@@ -56,6 +56,7 @@ class CalibrationConf:
     settle_time_s: float = param(1.0, "[s]", "after a transient, samples are dropped for this long (actuator lag)")
     max_jerk_mps3: float = param(3.0, "[m/s^3]", "samples where the filtered acceleration changes faster than this are transients")
     min_speed_mps: float = param(0.3, "[m/s]", "samples below this speed are dropped (standing still the brakes hold, they do not decelerate)")
+    cruise_settle_s: float = param(2.0, "[s]", "with inputs.cruise_active mapped: after the car's own cruise control stops driving (the flag clears, or its reports come back), samples are not driven for this long, while its brake pressure and engine torque ramp out; within 0..30", minimum=0.0, maximum=30.0)
     # cells
     min_samples_per_cell: int = param(30, "[samples]", "a cell with fewer steady samples counts as empty")
     fill_gaps: bool = param(True, "", "fill a cell without data from the same command at the neighbouring speeds (linear between them, the nearest beyond); false: a row holds its covered cells only")
@@ -84,6 +85,8 @@ class CalibrationConf:
             value = getattr(self, name)
             if not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name}: must be >= 0, got {value!r}")
+        if not 0.0 <= self.cruise_settle_s <= 30.0:  # NaN fails too
+            raise ValueError(f"cruise_settle_s: must be within 0..30 s, got {self.cruise_settle_s!r}")
         if self.delay_s is not None and not 0.0 <= self.delay_s <= 5.0:
             raise ValueError(f"delay_s: must be within 0..5 s or null, got {self.delay_s!r}")
         if self.filter_cutoff_hz >= 0.5 / self.sample_period_s:

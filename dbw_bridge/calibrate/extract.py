@@ -11,6 +11,13 @@ roles). ``command_pct = throttle - brake``.
 Every frame passes its message's E2E check first, as in the bridge; rejected
 frames are counted and skipped, and so are speeds with ``speed_valid`` false
 and IMU values with ``imu_valid`` false.
+
+With the ``cruise_active`` role mapped, the car's own cruise control (ACC,
+openpilot) drove while it is set: those samples are not driven (the pedal
+reports read 0 % meanwhile, and the bridge's commands, if any, were not alone
+either), nor ``cruise_settle_s`` after it clears, nor where no report of it is
+younger than the role's timeout (nothing says it was off). They are counted
+by reason (:class:`CruiseLeftOut`).
 """
 
 from __future__ import annotations
@@ -43,7 +50,26 @@ COMMAND_SOURCES: tuple[str, ...] = ("auto", "commands", "pedals")
 
 #: Input roles the extraction reads (``speed`` is the only one it cannot do without).
 ROLES = ("speed", "long_accel", "imu_valid", "pitch", "gear", "direction",
-         "driver_throttle_pedal", "driver_brake_pedal")
+         "driver_throttle_pedal", "driver_brake_pedal", "cruise_active")
+
+
+@dataclass(frozen=True)
+class CruiseLeftOut:
+    """Samples that would have been driven, left out for the car's own cruise control [s of log time]."""
+
+    active_s: float = 0.0  #: while ``inputs.cruise_active`` was set
+    settling_s: float = 0.0  #: within ``cruise_settle_s`` after it stopped (cleared, or its reports came back)
+    unknown_s: float = 0.0  #: no report of it younger than the role's timeout
+
+    @property
+    def total_s(self) -> float:
+        """All of them."""
+        return self.active_s + self.settling_s + self.unknown_s
+
+    def text(self) -> str:
+        """``"4.0 s while it drove, 2.0 s settling after it, 0.0 s without a fresh report"``."""
+        return (f"{self.active_s:.1f} s while it drove, {self.settling_s:.1f} s settling after it, "
+                f"{self.unknown_s:.1f} s without a fresh report")
 
 
 @dataclass
@@ -78,6 +104,8 @@ class Extracted:
     accel_source: str  #: "long_accel" or "speed"
     frames: Counter[str] = field(default_factory=Counter)  #: message name -> frames read
     rejected: Counter[str] = field(default_factory=Counter)  #: "message:status" -> frames refused
+    #: what the car's own cruise control cost (None: ``inputs.cruise_active`` is not mapped)
+    cruise: CruiseLeftOut | None = None
 
     @property
     def samples(self) -> int:
@@ -298,6 +326,21 @@ def _pedal_pair(series: dict[str, _Series], throttle_key: str, brake_key: str, c
     return throttle, brake, np.maximum(age_t, age_b)
 
 
+def _cruise_masks(series: _Series, grid: np.ndarray, timeout: float,
+                  settle_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where on ``grid`` the car's own cruise control drives (the flag set), where nothing says whether it
+    does (no report younger than ``timeout``), and where it has just stopped (within ``settle_s`` after
+    the last sample of either)."""
+    held = _hold(*series.arrays(), grid, timeout)
+    unknown = ~np.isfinite(held)
+    active = ~unknown & (held != 0)
+    not_by_hand = active | unknown
+    last = np.maximum.accumulate(np.where(not_by_hand, np.arange(len(grid)), -1))
+    since = np.where(last >= 0, grid - grid[np.clip(last, 0, None)], np.inf)
+    settling = ~not_by_hand & (since < settle_s - 1e-9)
+    return active, unknown, settling
+
+
 def extract(paths: Sequence[str | Path], config: BridgeConfig, conf: CalibrationConf | None = None,
             command_source: CommandSource = "auto", skip_bad_lines: bool = False,
             channel: str | None = None, max_time_gap: float | None = MAX_TIME_GAP_S) -> Extracted:
@@ -309,7 +352,8 @@ def extract(paths: Sequence[str | Path], config: BridgeConfig, conf: Calibration
 
     :raises ConfigError: the config lacks the speed role or a command source.
     :raises CalibrationDataError: a log has no speed frames, or no log holds
-        driven commands; the message names the message and signal missing.
+        driven commands (also: the car's own cruise control covers all of them);
+        the message names the message and signal missing.
     :raises LogFormatError, OSError: a log cannot be read.
     """
     conf = conf or CalibrationConf()
@@ -361,6 +405,8 @@ def extract(paths: Sequence[str | Path], config: BridgeConfig, conf: Calibration
     segments: list[Segment] = []
     dt = conf.sample_period_s
     gap = conf.max_gap_s
+    cruise_cfg = config.inputs.get("cruise_active")
+    cruise_counts = np.zeros(3, dtype=np.int64)  # driven samples left out: active, settling, unknown
     for path, series in per_log:
         t_speed, v_speed = series["speed"].arrays()
         grid, stretches = _grid(t_speed, dt, gap)
@@ -393,19 +439,39 @@ def extract(paths: Sequence[str | Path], config: BridgeConfig, conf: Calibration
         if len(series["direction"]):
             direction = _hold(*series["direction"].arrays(), grid, max(gap, 1.0))
             driven &= direction != _DIRECTION_CODES["reverse"]
+        cruise = None
+        if cruise_cfg is not None:
+            active, unknown, settling = _cruise_masks(series["cruise_active"], grid, cruise_cfg.timeout,
+                                                      conf.cruise_settle_s)
+            cruise = (active, settling, unknown)
         runs = [(lo + a, lo + b) for lo, hi in stretches for a, b in _runs(present[lo:hi])]
         for start, end in runs:
             if end - start < 2:
                 continue
             sl = slice(start, end)
+            here = driven[sl] & present[sl]
+            if cruise is not None:
+                cruise_counts += [int((here & mask[sl]).sum()) for mask in cruise]
+                here &= ~(cruise[0][sl] | cruise[1][sl] | cruise[2][sl])
             segments.append(Segment(
                 source=str(path), t=grid[sl], speed=speed[sl],
                 accel=None if accel is None else accel[sl], pitch=pitch[sl],
-                command=command[sl], driven=driven[sl] & present[sl],
+                command=command[sl], driven=here,
                 throttle=throttle[sl], brake=brake[sl], command_age=age[sl]))
         log.info("%s: %.1f s of data in %d segment(s)", path, (len(grid) - 1) * dt,
                  sum(1 for s in segments if s.source == str(path)))
-    result = Extracted(segments, source, "long_accel" if use_imu else "speed", frames, rejected)
+    left_out = None
+    if cruise_cfg is not None:
+        left_out = CruiseLeftOut(*(float(n) * dt for n in cruise_counts))
+        log.info("%.1f s of driven samples left out for the car's own cruise control (inputs.cruise_active): %s",
+                 left_out.total_s, left_out.text())
+        if left_out.total_s > 0 and not any(s.driven.any() for s in segments):
+            raise CalibrationDataError(
+                f"{', '.join(str(p) for p, _ in per_log)}: every driven sample is left out for the car's own "
+                f"cruise control (inputs.cruise_active, {cruise_cfg.message}.{cruise_cfg.signals[0]}): "
+                f"{left_out.total_s:.1f} s ({left_out.text()}); calibration needs a drive by hand or by the "
+                "bridge with the cruise control off")
+    result = Extracted(segments, source, "long_accel" if use_imu else "speed", frames, rejected, left_out)
     if result.driven_samples == 0:
         raise CalibrationDataError(
             f"{', '.join(str(p) for p, _ in per_log)}: the {source} never overlap the speed"

@@ -32,7 +32,7 @@ import numpy as np
 
 from dbw_bridge.calibrate.conf import CalibrationConf
 from dbw_bridge.calibrate.errors import CalibrationDataError
-from dbw_bridge.calibrate.extract import Extracted, Segment
+from dbw_bridge.calibrate.extract import CruiseLeftOut, Extracted, Segment
 from dbw_bridge.control.calibration import CalibrationError, CalibrationTable
 from dbw_bridge.control.filters import lpf_coefficients
 from dbw_bridge.physics import GRAVITY
@@ -290,6 +290,8 @@ class FitResult:
     residual_rms: float  #: RMS of (sample accel - its row's fit at its command) over steady samples in covered cells [m/s^2]
     filled: np.ndarray | None = None  #: bool per cell: no data, value filled from the neighbouring speeds
     dropped_rows: list[str] = field(default_factory=list)  #: speed bins with data but fewer than two covered cells
+    #: driven samples left out for the car's own cruise control (None: ``inputs.cruise_active`` not mapped)
+    cruise: CruiseLeftOut | None = None
 
     @property
     def row_speeds(self) -> tuple[float, ...]:
@@ -485,4 +487,4 @@ def fit_table(data: Extracted, conf: CalibrationConf | None = None, source: str 
     return FitResult(conf=conf, table=table, points=points, cells=cells, covered=covered, fitted_accel=fitted,
                      delay_s=delay, delay_estimated=estimated, accel_source=data.accel_source,
                      command_source=data.command_source, samples=data.samples, driven=driven, steady=steady,
-                     residual_rms=residual_rms, filled=filled, dropped_rows=dropped)
+                     residual_rms=residual_rms, filled=filled, dropped_rows=dropped, cruise=data.cruise)

@@ -62,15 +62,24 @@ def missing_cells(result: FitResult) -> list[str]:
     return lines
 
 
+#: The warning of a fit from the driver's pedal reports with nothing to say when the car's own cruise control drove.
+CRUISE_UNGUARDED = ("inputs.cruise_active is not mapped: nothing tells calibration when the car's own cruise "
+                    "control (ACC, openpilot) drove, and pedal reports of 0 % under it count as coasting "
+                    "(docs/calibration.md, \"A real car's log\")")
+
+
 def gap_warnings(result: FitResult, control: LonControllerConf | None = None) -> list[str]:
-    """Gaps the controller will hit: missing rows, rows that stop short of the pedal or acceleration range."""
+    """What the table's user must know: a drive from the pedal reports that nothing guards against the car's
+    own cruise control, and the gaps the controller will hit (missing rows, rows that stop short of the
+    pedal or acceleration range)."""
     control = control or LonControllerConf()
     cells = result.cells
     commands = cells.commands
     centres = cells.speed_centres
     rows = set(result.table.speeds)
     in_table = [i for i, v in enumerate(centres) if float(v) in rows]
-    warnings = [f"{d}: not in the table (a row needs two covered cells)" for d in result.dropped_rows]
+    warnings = [CRUISE_UNGUARDED] if result.command_source == "pedals" and result.cruise is None else []
+    warnings += [f"{d}: not in the table (a row needs two covered cells)" for d in result.dropped_rows]
     for i in range(in_table[0] + 1, in_table[-1]):
         if i not in in_table:
             warnings.append(f"{_bin(result, i)}: no table row; the controller interpolates between the "
@@ -106,18 +115,26 @@ def gap_warnings(result: FitResult, control: LonControllerConf | None = None) ->
 
 
 def summary(result: FitResult) -> list[str]:
-    """A few lines on the fit: rows, cells, samples, delay, residuals."""
+    """A few lines on the fit: rows, cells, samples, what the car's own cruise control cost, delay, residuals."""
     covered = int(result.covered.sum())
     in_rows = len(result.points)
     delay = f"{result.delay_s:.3f} s ({'estimated' if result.delay_estimated else 'given'})"
     accel = "the IMU (long_accel)" if result.accel_source == "long_accel" else "differentiated speed"
     commands = "the command frames" if result.command_source == "commands" else "the pedal reports"
+    cruise = []
+    if result.cruise is not None:
+        left = result.cruise
+        cruise = [f"cruise control (inputs.cruise_active): {left.total_s:.1f} s of driven samples left out: "
+                  f"{left.active_s:.1f} s while it drove, {left.settling_s:.1f} s settling after it "
+                  f"(calibration_fit.cruise_settle_s {result.conf.cruise_settle_s:g} s), {left.unknown_s:.1f} s "
+                  "without a fresh report"]
     return [
         f"table: {len(result.table.speeds)} speed rows ({_pct_speeds(result.table.speeds)}), {in_rows} points",
         f"cells: {covered} of {result.covered.size} covered (>= {result.conf.min_samples_per_cell} steady samples)",
         (f"samples: {result.samples} on the grid, {result.driven} driven, {result.steady} steady "
          f"({100.0 * result.steady / max(result.driven, 1):.0f} % of driven)"),
         f"acceleration from {accel}, commands from {commands}",
+        *cruise,
         f"pedal-to-acceleration delay: {delay}",
         f"residual RMS (steady samples against their row's fit): {result.residual_rms:.3f} m/s^2",
     ]
