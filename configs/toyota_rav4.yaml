@@ -17,6 +17,14 @@
 #     acceleration request, not a pedal position.
 # The log's frames at 0x2C1 and 0x224 (can0) are not in this DBC. A DBC of the car that
 # defines its pedal positions in percent, and a drive that brakes, are what calibration needs.
+# No inputs.cruise_active either (with it, calibration leaves out what the car's own cruise
+# control drove; docs/calibration.md): this DBC has no PCM_CRUISE (0x1D2), whose CRUISE_ACTIVE
+# (bit 5 of byte 0) later opendbc DBCs define, though the log carries 0x1D2 on can0 at 31.5 Hz
+# (read by hand in that layout: set in 1,606 of 1,890 frames, so the cruise control drove most
+# of this segment); PCM_CRUISE_2.MAIN_ON is the main switch (1 throughout) and
+# PCM_CRUISE_SM.CRUISE_CONTROL_STATE an enum at about 1 Hz (6 "enabled" in 53 of 62 frames),
+# neither a flag of it driving (tests/calibrate/test_cruise_control_rav4.py). With a DBC that has it:
+#   cruise_active: {message: PCM_CRUISE, signal: CRUISE_ACTIVE, timeout: 0.1}   # under inputs:
 # SPEED and ACC_CONTROL are not used by a role but are received and their
 # checksums checked and counted.
 

@@ -329,15 +329,27 @@ def _pedal_pair(series: dict[str, _Series], throttle_key: str, brake_key: str, c
 def _cruise_masks(series: _Series, grid: np.ndarray, timeout: float,
                   settle_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where on ``grid`` the car's own cruise control drives (the flag set), where nothing says whether it
-    does (no report younger than ``timeout``), and where it has just stopped (within ``settle_s`` after
-    the last sample of either)."""
-    held = _hold(*series.arrays(), grid, timeout)
+    does (no report younger than ``timeout``), and where it has just stopped: within ``settle_s`` after
+    the end of either. The ends are taken from the reports' own times, not the grid's, so a cruise control
+    that drove only between grid instants (in a gap of the speed reports) still has its settling after."""
+    t, v = series.arrays()
+    held = _hold(t, v, grid, timeout)
     unknown = ~np.isfinite(held)
     active = ~unknown & (held != 0)
-    not_by_hand = active | unknown
-    last = np.maximum.accumulate(np.where(not_by_hand, np.arange(len(grid)), -1))
-    since = np.where(last >= 0, grid - grid[np.clip(last, 0, None)], np.inf)
-    settling = ~not_by_hand & (since < settle_s - 1e-9)
+    if len(t) == 0:
+        return active, unknown, np.zeros(len(grid), dtype=bool)
+    # Each report i covers [t_i, t_next): a set flag all of it, a clear one from t_i + timeout on (stale),
+    # if the next report is that late. A piece's end is where the cruise control stopped driving (or its
+    # reports came back), unless the next piece starts right there. The log's first report is no such
+    # end: what comes before it is unknown (left out), and the first report says whether it drives.
+    following = np.append(t[1:], np.inf)
+    on = v != 0
+    piece = on | (following > t + timeout)
+    starts, ends = np.where(on, t, t + timeout)[piece], following[piece]
+    stops = ends[np.append(starts[1:] > ends[:-1], True)]
+    last = np.searchsorted(stops, grid, side="right") - 1
+    since = np.where(last >= 0, grid - stops[np.clip(last, 0, None)], np.inf)
+    settling = ~(active | unknown) & (since < settle_s - 1e-9)
     return active, unknown, settling
 
 

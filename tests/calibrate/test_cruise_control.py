@@ -237,6 +237,42 @@ def test_a_shorter_settle_time(tmp_path):
     assert data.cruise.settling_s == pytest.approx(0.5, abs=0.025)
 
 
+def test_the_settling_counts_from_the_cruise_controls_end_even_in_a_gap_of_the_speed(tmp_path):
+    """The cruise control on and off while the speed reports are silent (0.8 s: a gap, two segments): the
+    samples after the gap are within the settle time all the same."""
+    dbc = cruise_dbc(tmp_path)
+    log = _hand_made(tmp_path / "a.log", dbc, cruise=(3.2, 3.6))
+    speed_id = f"{load_codec(dbc).message('VEHICLE_SPEED_RPT').frame_id:03X}#"
+    lines = [line for line in log.read_text().splitlines() if not (speed_id in line and 3.0 < _stamp(line) < 3.8)]
+    log.write_text("".join(line + "\n" for line in lines))
+    data = extract([log], config_from_mapping(cruise_document(dbc), "cruise.yaml"), CONF)
+    assert len(data.segments) == 2
+    after = data.segments[1]
+    end = 3.6 + CONF.cruise_settle_s
+    assert not after.driven[after.t < end - 0.01].any() and after.driven[(after.t > end + 0.01) & (after.t < 9.98)].all()
+    assert data.cruise.active_s == 0.0  # no sample on the grid while it drove
+    assert data.cruise.settling_s == pytest.approx(end - 3.8, abs=0.025)
+
+
+def test_silent_cruise_reports_are_left_out_and_settled_after(tmp_path):
+    """CRUISE_RPT silent for a second: past the role's timeout nothing says the cruise control was off."""
+    dbc = cruise_dbc(tmp_path)
+    log = _hand_made(tmp_path / "a.log", dbc, cruise=None)
+    cruise_id = f"{load_codec(dbc).message('CRUISE_RPT').frame_id:03X}#"
+    lines = [line for line in log.read_text().splitlines() if not (cruise_id in line and 3.0 <= _stamp(line) < 4.0)]
+    log.write_text("".join(line + "\n" for line in lines))
+    config = config_from_mapping(cruise_document(dbc), "cruise.yaml")
+    timeout = config.inputs["cruise_active"].timeout
+    data = extract([log], config, CONF)
+    [segment] = data.segments
+    stale, back = 2.98 + timeout, 4.0
+    assert segment.driven[segment.t < stale - 0.01].all()
+    assert not segment.driven[(segment.t > stale + 0.01) & (segment.t < back + CONF.cruise_settle_s - 0.01)].any()
+    assert segment.driven[(segment.t > back + CONF.cruise_settle_s + 0.01) & (segment.t < 9.98)].all()
+    assert (data.cruise.active_s, data.cruise.unknown_s, data.cruise.settling_s) == pytest.approx(
+        (0.0, back - stale, CONF.cruise_settle_s), abs=0.025)
+
+
 def test_a_log_driven_by_the_cruise_control_throughout_is_a_data_error(tmp_path, capsys):
     dbc = cruise_dbc(tmp_path)
     log = _hand_made(tmp_path / "a.log", dbc, cruise=(0.0, math.inf))
