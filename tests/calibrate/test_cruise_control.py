@@ -2,7 +2,7 @@
 
 While a car's cruise control / ACC / openpilot drives, the driver's pedal reports read 0 %: taken as
 driven, those samples teach the table that 0 % brakes (the bridge would then under-brake). The drive of
-``cruise_drive.py`` holds two stretches where a cruise control brakes the car down from speed, pedals at
+``tests/cruise_drive.py`` holds two stretches where a cruise control brakes the car down from speed, pedals at
 0 %. Without the role the table's brake side is wrong; with it those stretches (and
 ``calibration_fit.cruise_settle_s`` after each) are left out, counted and reported, and the table is the
 one the by-hand part alone gives.
