@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 from cruise_drive import CRUISE_S, cruise_dbc, cruise_document, cruise_drive
+from test_calibrate import map_error  # the fit against the simulated car's map
 
 from dbw_bridge.calibrate import CalibrationConf, CalibrationDataError, calibrate
 from dbw_bridge.calibrate.extract import extract
@@ -26,7 +26,6 @@ from dbw_bridge.cli import main
 from dbw_bridge.config import INPUT_ROLES, REQUIRED_BY_DEFAULT, config_from_mapping
 from dbw_bridge.errors import ConfigError
 from dbw_bridge.sim._frames import TxMessage, load_codec
-from dbw_bridge.sim.calibration_drive import model_map_error
 from dbw_bridge.sim.vehicle_model import VehicleParams
 
 #: The grid of the by-hand drive (speeds 0-25 m/s), as the pedal-report test of test_calibrate.py uses.
@@ -83,14 +82,6 @@ def _truth_command(speed: float, accel: float) -> float:
     return 0.5 * (low + high)
 
 
-def _map_error(result):
-    cells = result.cells
-    where = [(float(cells.speed_centres[i]), float(cells.commands[j]))
-             for i, j in zip(*np.nonzero(result.covered)) if float(cells.speed_centres[i]) in result.table.speeds]
-    grid = [(float(v), float(c)) for v in cells.speed_centres for c in cells.commands]
-    return model_map_error(result.table, where, grid, VehicleParams())
-
-
 # --- the table ----------------------------------------------------------------------------------------------
 
 
@@ -115,8 +106,8 @@ def test_with_the_role_the_table_is_the_by_hand_drives(fits):
             assert guarded.table.lookup(speed, accel) == pytest.approx(by_hand.table.lookup(speed, accel), abs=0.5)
             # and both are the car's: the pedal-report fit's tolerance (test_calibrate.py: 5 % RMS of the map)
             assert guarded.table.lookup(speed, accel) == pytest.approx(_truth_command(speed, accel), abs=2.5)
-    assert _map_error(guarded).rms_pct < 5.0
-    assert _map_error(fits["unguarded"]).rms_pct > _map_error(guarded).rms_pct
+    assert map_error(guarded).rms_pct < 5.0
+    assert map_error(fits["unguarded"]).rms_pct > map_error(guarded).rms_pct
 
 
 def test_the_left_out_seconds_are_counted_by_reason(fits, drive):
