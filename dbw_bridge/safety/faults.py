@@ -44,6 +44,7 @@ ROLE_TIMEOUT_FLAG: dict[str, Fault] = {
     "driver_throttle_pedal": Fault.DRIVER_TIMEOUT,
     "brake_pressed": Fault.DRIVER_TIMEOUT,
     "disengage_button": Fault.DRIVER_TIMEOUT,
+    "cruise_active": Fault.DRIVER_TIMEOUT,
     "target_speed": Fault.TARGET_TIMEOUT,
     "target_accel": Fault.TARGET_TIMEOUT,
     "stop_distance": Fault.TARGET_TIMEOUT,

@@ -52,7 +52,9 @@ if TYPE_CHECKING:
 
 _NEVER = -math.inf
 _INF = math.inf
-_DRIVER_ROLES = frozenset({"brake_pressed", "driver_brake_pedal", "driver_throttle_pedal", "disengage_button"})
+#: Roles whose fresh sample can take the car back: the driver's, and the car's own cruise control taking over.
+_DRIVER_ROLES = frozenset({"brake_pressed", "driver_brake_pedal", "driver_throttle_pedal", "disengage_button",
+                           "cruise_active"})
 #: A gap between cycles longer than this [s] is a clock fault (the shell stalled or its clock jumped
 #: forward: the vehicle fell back to its driver long ago, the bridge must not take over silently) and
 #: restarts the cross-checks and the tracking monitor. It is the input timeouts' ceiling; a bridge whose
@@ -280,14 +282,15 @@ class Supervisor:
         if clock.faulted(now):
             faults |= _CLOCK
 
-        # driver override: on the fresh sample itself (neither a latch nor its verdict may cost the driver the car)
+        # driver override (or the car's own cruise control taking over): on the fresh sample itself (neither a
+        # latch nor its verdict may cost the driver the car)
         if driver:
             brake = driver.get("driver_brake_pedal")
             throttle = driver.get("driver_throttle_pedal")
             driver_braking = (driver.get("brake_pressed") is True
                               or (brake is not None and brake > conf.driver_brake_override_pct))
             override = (driver_braking or (throttle is not None and throttle > conf.driver_throttle_override_pct)
-                        or driver.get("disengage_button") is True)
+                        or driver.get("disengage_button") is True or driver.get("cruise_active") is True)
         else:
             driver_braking = override = False
         if override:
@@ -467,6 +470,7 @@ class Supervisor:
             driver = self._fresh_ok  # the fresh sample whatever its verdict, as in assess
             override = bool(driver(now, "brake_pressed", False) is True
                             or driver(now, "disengage_button", False) is True
+                            or driver(now, "cruise_active", False) is True
                             or _above(driver(now, "driver_brake_pedal", False), self.conf.driver_brake_override_pct)
                             or _above(driver(now, "driver_throttle_pedal", False),
                                       self.conf.driver_throttle_override_pct))
