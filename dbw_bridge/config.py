@@ -77,7 +77,7 @@ INPUT_ROLES: dict[str, str] = {
     "engage_request": "flag",
     "target_direction": "enum",
     # the car's own longitudinal automation (cruise control, ACC, openpilot) is driving: calibration leaves
-    # those samples out (docs/calibration.md); the bridge decodes it and acts on nothing (docs/safety.md, Limits)
+    # those samples out (docs/calibration.md); the bridge hands an engaged car back (docs/safety.md)
     "cruise_active": "flag",
 }
 

@@ -282,15 +282,16 @@ class Supervisor:
         if clock.faulted(now):
             faults |= _CLOCK
 
-        # driver override (or the car's own cruise control taking over): on the fresh sample itself (neither a
-        # latch nor its verdict may cost the driver the car)
+        # driver override: on the fresh sample itself (neither a latch nor its verdict may cost the driver the car);
+        # the car's own cruise control taking over is one too, but it ends no stop (it is not the driver's foot)
         if driver:
             brake = driver.get("driver_brake_pedal")
             throttle = driver.get("driver_throttle_pedal")
             driver_braking = (driver.get("brake_pressed") is True
                               or (brake is not None and brake > conf.driver_brake_override_pct))
             override = (driver_braking or (throttle is not None and throttle > conf.driver_throttle_override_pct)
-                        or driver.get("disengage_button") is True or driver.get("cruise_active") is True)
+                        or driver.get("disengage_button") is True
+                        or (driver.get("cruise_active") is True and self.state not in _STOPPING))
         else:
             driver_braking = override = False
         if override:
@@ -470,7 +471,7 @@ class Supervisor:
             driver = self._fresh_ok  # the fresh sample whatever its verdict, as in assess
             override = bool(driver(now, "brake_pressed", False) is True
                             or driver(now, "disengage_button", False) is True
-                            or driver(now, "cruise_active", False) is True
+                            or (self.state not in _STOPPING and driver(now, "cruise_active", False) is True)
                             or _above(driver(now, "driver_brake_pedal", False), self.conf.driver_brake_override_pct)
                             or _above(driver(now, "driver_throttle_pedal", False),
                                       self.conf.driver_throttle_override_pct))

@@ -4,8 +4,9 @@ With ``inputs.cruise_active`` mapped, a fresh report of it set is an override (F
 DRIVER_OVERRIDE): the bridge sends the pedal outputs disabled in the cycle it arrives and leaves the car to
 the cruise control, never a SAFE_STOP braking against it; it is not READY while the flag is set, and engages
 again only on a new request edge once it clears. A stale report is no override, as for the driver's inputs;
-a required one that goes silent is a DRIVER_TIMEOUT. Before session 9 the bridge decoded the role and acted on
-nothing: two controllers on one car.
+a required one that goes silent is a DRIVER_TIMEOUT. It ends no SAFE_STOP or FAULT: only the driver does (a
+flag that a failing sensor or another node can set must not release the stop's brake). Before session 9 the
+bridge decoded the role and acted on nothing: two controllers on one car.
 """
 
 from __future__ import annotations
@@ -108,13 +109,45 @@ def test_a_required_report_gone_silent_is_a_driver_timeout(tmp_path):
 
 @pytest.mark.parametrize("flag", [1, 0])
 def test_the_error_path_honours_it_too(tmp_path, monkeypatch, flag):
+    """Engaged, the cruise control's report arrives and the cycle's processing raises: handed back (OFF), not
+    FAULT."""
+    bridge, harness = _bridge(tmp_path)
+    h = engaged(bridge, 36.0, harness=harness)
+    if h.tick % 2:
+        h.run(0.01)  # the next cycle receives a cruise report before its step
+    h.cruise = flag
+    monkeypatch.setattr(bridge.supervisor, "assess", lambda now: 1 / 0)
+    cycles = h.run(0.01)
+    assert bridge.state is (DbwState.OFF if flag else DbwState.FAULT)
+    assert bool(bridge.last_cycle.faults & Fault.DRIVER_OVERRIDE) == bool(flag)
+    assert cycles[-1].command.throttle_pct == 0.0
+
+
+def _brake(cycle) -> float:
+    return cycle.signals("BRAKE_CMD")["BRAKE_PEDAL_CMD"]
+
+
+def test_it_does_not_end_a_safe_stop(tmp_path):
+    """Only the driver ends SAFE_STOP: a cruise flag (which a failing sensor or another node can set as well)
+    is not the driver's foot, and the stop's brake stays on."""
+    bridge, harness = _bridge(tmp_path)
+    h = engaged(bridge, 36.0, harness=harness)
+    h.silenced.add("VEHICLE_SPEED_RPT")  # the speed times out: SAFE_STOP
+    h.run(0.2)
+    assert bridge.state is DbwState.SAFE_STOP
+    h.cruise = 1
+    cycles = h.run(1.0)
+    assert all(c.state == DbwState.SAFE_STOP for c in cycles)
+    assert _brake(cycles[-1]) > 0 and cycles[-1].signals("BRAKE_CMD")["BRAKE_ENABLE"] == 1
+
+
+def test_it_does_not_end_a_fault(tmp_path, monkeypatch):
     bridge, harness = _bridge(tmp_path)
     h = engaged(bridge, 36.0, harness=harness)
     monkeypatch.setattr(bridge.supervisor, "assess", lambda now: 1 / 0)
     h.run(0.3)
     assert bridge.state is DbwState.FAULT
-    h.cruise = flag
-    cycles = h.run(0.04)
-    assert bridge.state is (DbwState.OFF if flag else DbwState.FAULT)
-    assert bool(bridge.last_cycle.faults & Fault.DRIVER_OVERRIDE) == bool(flag)
-    assert cycles[-1].command.throttle_pct == 0.0
+    h.cruise = 1
+    cycles = h.run(0.5)
+    assert all(c.state == DbwState.FAULT for c in cycles)
+    assert _brake(cycles[-1]) > 0 and cycles[-1].signals("BRAKE_CMD")["BRAKE_ENABLE"] == 1

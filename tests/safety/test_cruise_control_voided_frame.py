@@ -1,6 +1,6 @@
 """The car's own cruise control taking over is read whatever its sample's verdict, as the driver's switches
 are: a CRUISE_ACTIVE carried in a frame whose validity flag is unset (the frame's other values voided) still
-hands the car back, in a cycle that runs and in one whose processing raised (docs/safety.md: the override
+hands the car back, in a cycle that runs and in one whose processing raises (docs/safety.md: the override
 reads the fresh sample itself).
 
 A DBC variant puts CRUISE_SW on VEHICLE_SPEED_RPT beside SPEED_VALID; with SPEED_VALID 0 every other role
@@ -46,13 +46,11 @@ def test_cruise_active_in_a_voided_frame_hands_the_car_back(tmp_path, monkeypatc
     bridge = Bridge(config_from_mapping(doc, "x.yaml"))
     h = engaged(bridge, 36.0)
     h.__class__ = CruiseSwitchHarness
+    h.inputs.SPEED_VALID = 0
+    h.cruise = 1  # in the next VEHICLE_SPEED_RPT, received before the next step
     if path == "error":
         monkeypatch.setattr(bridge.supervisor, "assess", lambda now: 1 / 0)
-        h.run(0.3)
-        assert bridge.state is DbwState.FAULT
-    h.inputs.SPEED_VALID = 0
-    h.cruise = 1
-    h.run(0.03)
+    h.run(0.01)
     assert not bridge.supervisor.samples.ok["cruise_active"]  # voided with the frame
     assert bridge.state is DbwState.OFF
     assert bridge.last_cycle.faults & Fault.DRIVER_OVERRIDE
