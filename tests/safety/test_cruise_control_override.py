@@ -11,6 +11,8 @@ bridge decoded the role and acted on nothing: two controllers on one car.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import can
 import pytest
 from cruise_drive import CRUISE_ID, cruise_dbc, cruise_document
@@ -26,12 +28,16 @@ class CruiseHarness(Harness):
     """The scripted car that also reports CRUISE_RPT every 20 ms (``cruise`` None: silent)."""
 
     cruise: int | None = 0
+    dbc_path: Path  # set by _bridge
+    _cruise_tx: TxMessage | None = None
 
     def run(self, seconds: float) -> list:
         out = []
         for _ in range(round(seconds / 0.01)):
             if self.cruise is not None and self.tick % 2 == 0:
-                message = self.__dict__.setdefault("_cruise_tx", TxMessage(load_codec(self.dbc_path), "CRUISE_RPT"))
+                if self._cruise_tx is None:
+                    self._cruise_tx = TxMessage(load_codec(self.dbc_path), "CRUISE_RPT")
+                message = self._cruise_tx
                 message.values["CRUISE_ACTIVE"] = self.cruise
                 frame = message.frame(round(self.tick * 0.01, 6))
                 self.bridge.on_frame(can.Message(arbitration_id=CRUISE_ID, data=frame.data, is_extended_id=False,
