@@ -133,27 +133,19 @@ def _brake(cycle) -> float:
     return cycle.signals("BRAKE_CMD")["BRAKE_PEDAL_CMD"]
 
 
-def test_it_does_not_end_a_safe_stop(tmp_path):
-    """Only the driver ends SAFE_STOP: a cruise flag (which a failing sensor or another node can set as well)
-    is not the driver's foot, and the stop's brake stays on."""
+@pytest.mark.parametrize("stop", [DbwState.SAFE_STOP, DbwState.FAULT])
+def test_it_does_not_end_a_stop(tmp_path, monkeypatch, stop):
+    """Only the driver ends SAFE_STOP and FAULT: a cruise flag (which a failing sensor or another node can set
+    as well) is not the driver's foot, and the stop's brake stays on."""
     bridge, harness = _bridge(tmp_path)
     h = engaged(bridge, 36.0, harness=harness)
-    h.silenced.add("VEHICLE_SPEED_RPT")  # the speed times out: SAFE_STOP
-    h.run(0.2)
-    assert bridge.state is DbwState.SAFE_STOP
+    if stop is DbwState.SAFE_STOP:
+        h.silenced.add("VEHICLE_SPEED_RPT")  # the speed times out
+    else:
+        monkeypatch.setattr(bridge.supervisor, "assess", lambda now: 1 / 0)  # every cycle fails
+    h.run(0.3)
+    assert bridge.state is stop
     h.cruise = 1
     cycles = h.run(1.0)
-    assert all(c.state == DbwState.SAFE_STOP for c in cycles)
-    assert _brake(cycles[-1]) > 0 and cycles[-1].signals("BRAKE_CMD")["BRAKE_ENABLE"] == 1
-
-
-def test_it_does_not_end_a_fault(tmp_path, monkeypatch):
-    bridge, harness = _bridge(tmp_path)
-    h = engaged(bridge, 36.0, harness=harness)
-    monkeypatch.setattr(bridge.supervisor, "assess", lambda now: 1 / 0)
-    h.run(0.3)
-    assert bridge.state is DbwState.FAULT
-    h.cruise = 1
-    cycles = h.run(0.5)
-    assert all(c.state == DbwState.FAULT for c in cycles)
+    assert all(c.state == stop for c in cycles)
     assert _brake(cycles[-1]) > 0 and cycles[-1].signals("BRAKE_CMD")["BRAKE_ENABLE"] == 1
