@@ -744,19 +744,23 @@ def test_the_flight_recording_is_what_went_onto_the_bus_and_replays_byte_for_byt
     shutil.copytree(folder, rig.out / RECORDING, dirs_exist_ok=True)
     recording = Recording(folder)
     assert len(recording.runs) == 1 and not any(s.is_open for s in recording.segments)
-    sent, cycles = [], 0  # (token, accepted in a cycle whose later sends failed)
+    sending, cycles = [], 0  # per cycle with frames: (the frames send() accepted, whether a send failed)
     for segment in recording.segments:
         reader = SegmentReader(segment)
         for call in reader:
             if call[0] is STEP or call[0] is SHUTDOWN:
-                failing = call[3] < len(call[2])
-                sent.extend((token, failing) for token in call[2][:call[3]])
+                if call[2]:
+                    sending.append((call[2][:call[3]], call[3] < len(call[2])))
                 cycles += call[0] is STEP
         assert reader.trailer is not None and reader.trailer["complete"], reader.trailer
+    # (token, accepted at the link's end: in a cycle whose sends failed, or in the one before it)
+    sent = [(token, failing or (k + 1 < len(sending) and sending[k + 1][1]))
+            for k, (tokens, failing) in enumerate(sending) for token in tokens]
     on_bus = [f.text() for f in rig.frames() if f.can_id in vt.BRIDGE_IDS and not (f.extended or f.error or f.remote)]
-    # every frame the daemon put on vcan, in order, byte for byte (candump: the kernel's view), except that
-    # in a cycle whose sends failed part-way (the link going down) a frame send() accepted before the
-    # failure may still have been dropped by the interface going down
+    # every frame the daemon put on vcan, in order, byte for byte (candump: the kernel's view), except that a
+    # frame send() accepted just before the link went down (in the cycle whose sends then failed, or in the
+    # cycle before it: vcan hands it on from a backlog that the interface going down drops, seen in CI) may
+    # still be lost
     lost, j = [], 0
     for i, (token, failing) in enumerate(sent):
         if j < len(on_bus) and on_bus[j] == token:
@@ -769,7 +773,7 @@ def test_the_flight_recording_is_what_went_onto_the_bus_and_replays_byte_for_byt
     assert j == len(on_bus), f"candump has {len(on_bus) - j} bridge frames more than the recording: {on_bus[j:j + 5]}"
     rig.results["flight_recording"] = {"cycles": cycles, "sent_frames": len(sent), "candump_frames": len(on_bus),
                                        "accepted_but_lost_at_link_down": lost, "segments": len(recording.segments)}
-    assert len(lost) <= 3, lost
+    assert len(lost) <= 6, lost  # at most two cycles of the three outputs
     out = rig.tmp / "replay-of-recording"
     replay = subprocess.run(["dbw-bridge", "replay", str(folder), "--out", str(out), "--no-progress"],
                             capture_output=True, text=True, timeout=300, cwd=REPO)
